@@ -5,7 +5,9 @@ and tells it to every robot; for large swarms it proposes a neighbourhood mode
 in which a robot only learns the bests of robots within communication range
 (eq. 28, x_nhood). Both are modelled here with independent packet loss per
 message (globally, and per robot for link faults) and a fixed delay, vectorised over
-robots. Fitness is minimised.
+robots and, for the batched env, over arenas: every array has the leading
+``batch_shape`` (``()`` for one arena, ``(A,)`` for A arenas, each with its own
+evaluation centre). Fitness is minimised.
 """
 
 from __future__ import annotations
@@ -20,33 +22,56 @@ from .scenario import CommsSpec
 class Comms:
     """Personal bests and what each robot has been told of the others' bests."""
 
-    def __init__(self, spec: CommsSpec, n_robots: int) -> None:
+    def __init__(self, spec: CommsSpec, n_robots: int, batch_shape: tuple[int, ...] = ()) -> None:
         self.spec = spec
         self.n = n_robots
-        self.self_best_position = np.zeros((n_robots, 2))
-        self.self_best_value = np.full(n_robots, np.inf)
-        self.known_best_position = np.zeros((n_robots, 2))  # swarm or neighbourhood best, as told
-        self.known_best_value = np.full(n_robots, np.inf)
-        self.centre_best_position = np.zeros(2)  # the evaluation centre's record
-        self.centre_best_value = np.inf
-        self.messages_sent = 0
-        self.messages_lost = 0
+        self.batch_shape = tuple(batch_shape)
+        shape = self.batch_shape + (n_robots,)
+        self.self_best_position = np.zeros(shape + (2,))
+        self.self_best_value = np.full(shape, np.inf)
+        self.known_best_position = np.zeros(shape + (2,))  # swarm or neighbourhood best, as told
+        self.known_best_value = np.full(shape, np.inf)
+        self.centre_best_position = np.zeros(self.batch_shape + (2,))  # the centre's record
+        self.centre_best_value = np.full(self.batch_shape, np.inf)
+        self.sent = np.zeros(self.batch_shape, dtype=np.int64)  # per arena
+        self.lost = np.zeros(self.batch_shape, dtype=np.int64)
         self._queue: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque()
         self._link_loss: np.ndarray | None = None
 
+    @property
+    def messages_sent(self) -> int:
+        """Messages sent in the episode (all arenas together)."""
+        return int(self.sent.sum())
+
+    @property
+    def messages_lost(self) -> int:
+        """Messages lost in the episode (all arenas together)."""
+        return int(self.lost.sum())
+
     def reset(self, positions: np.ndarray, fitness: np.ndarray, linked: np.ndarray,
-              rng: np.random.Generator, link_loss: np.ndarray | None = None) -> None:
-        """Start of an episode: each robot's first reading is its personal best."""
-        self.self_best_position = positions.copy()
-        self.self_best_value = fitness.astype(float).copy()
-        self.known_best_position = positions.copy()
-        self.known_best_value = fitness.astype(float).copy()
-        self.centre_best_position = np.zeros(2)
-        self.centre_best_value = np.inf
-        self.messages_sent = 0
-        self.messages_lost = 0
-        self._queue.clear()
-        self.update(positions, fitness, linked, rng, link_loss)
+              rng: np.random.Generator, link_loss: np.ndarray | None = None,
+              arenas: np.ndarray | None = None) -> None:
+        """Start of an episode: each robot's first reading is its personal best.
+
+        ``arenas`` (batch_shape bool) restarts only those arenas; the others keep their
+        state (the batched env resets arenas one by one). Arrays are all the arenas'.
+        """
+        where = np.ones(self.batch_shape, bool) if arenas is None else np.asarray(arenas, bool)
+        rows = where[..., None]
+        fitness = fitness.astype(float)
+        self.self_best_position = np.where(rows[..., None], positions, self.self_best_position)
+        self.self_best_value = np.where(rows, fitness, self.self_best_value)
+        self.known_best_position = np.where(rows[..., None], positions, self.known_best_position)
+        self.known_best_value = np.where(rows, fitness, self.known_best_value)
+        self.centre_best_position = np.where(where[..., None], 0.0, self.centre_best_position)
+        self.centre_best_value = np.where(where, np.inf, self.centre_best_value)
+        self.sent = np.where(where, 0, self.sent)
+        self.lost = np.where(where, 0, self.lost)
+        for value, _position, _linked in self._queue:  # nothing in flight survives a restart
+            np.copyto(value, np.inf, where=rows)
+        if arenas is None:
+            self._queue.clear()
+        self.update(positions, fitness, linked, rng, link_loss, arenas=where)
 
     def _delivered(self, shape: tuple[int, ...], rng: np.random.Generator,
                    link_loss: np.ndarray | None = None) -> np.ndarray:
@@ -64,18 +89,24 @@ class Comms:
         return arrived
 
     def update(self, positions: np.ndarray, fitness: np.ndarray, linked: np.ndarray,
-               rng: np.random.Generator, link_loss: np.ndarray | None = None) -> None:
+               rng: np.random.Generator, link_loss: np.ndarray | None = None,
+               arenas: np.ndarray | None = None) -> None:
         """One control step of sharing.
 
-        ``positions`` (N, 2) and ``fitness`` (N,) are each robot's own reading;
-        ``linked`` (N,) is False for robots whose radio is down (they keep their
-        own bests but neither send nor receive); ``link_loss`` (N,) is each
-        robot's own packet loss probability on top of the global one.
+        ``positions`` (..., N, 2) and ``fitness`` (..., N) are each robot's own
+        reading; ``linked`` (..., N) is False for robots whose radio is down
+        (they keep their own bests but neither send nor receive); ``link_loss``
+        (..., N) is each robot's own packet loss probability on top of the
+        global one. ``arenas`` (batch_shape bool): only those arenas share.
         """
         self._link_loss = link_loss if link_loss is not None and link_loss.any() else None
+        if arenas is not None:
+            linked = linked & np.asarray(arenas, bool)[..., None]  # the others neither send
         better = fitness < self.self_best_value  # personal best needs no radio
+        if arenas is not None:
+            better &= np.asarray(arenas, bool)[..., None]
         self.self_best_value = np.where(better, fitness, self.self_best_value)
-        self.self_best_position = np.where(better[:, None], positions, self.self_best_position)
+        self.self_best_position = np.where(better[..., None], positions, self.self_best_position)
 
         if self.spec.mode == "swarm":
             told_value, told_position = self._via_centre(linked, rng)
@@ -88,52 +119,59 @@ class Comms:
         value, position, was_linked = self._queue.popleft()
         take = was_linked & (value < self.known_best_value)
         self.known_best_value = np.where(take, value, self.known_best_value)
-        self.known_best_position = np.where(take[:, None], position, self.known_best_position)
+        self.known_best_position = np.where(take[..., None], position, self.known_best_position)
         # a robot always knows at least its own best
         own = self.self_best_value < self.known_best_value
         self.known_best_value = np.where(own, self.self_best_value, self.known_best_value)
         self.known_best_position = np.where(
-            own[:, None], self.self_best_position, self.known_best_position
+            own[..., None], self.self_best_position, self.known_best_position
         )
 
     def _via_centre(self, linked: np.ndarray, rng: np.random.Generator) -> tuple[
         np.ndarray, np.ndarray
     ]:
         """Robots report personal bests to the evaluation centre, which broadcasts its best."""
-        up = linked & self._delivered((self.n,), rng, self._link_loss)
-        self.messages_sent += int(linked.sum())
-        self.messages_lost += int(linked.sum() - up.sum())
-        if up.any():
-            values = np.where(up, self.self_best_value, np.inf)
-            k = int(np.argmin(values))
-            if values[k] < self.centre_best_value:
-                self.centre_best_value = float(values[k])
-                self.centre_best_position = self.self_best_position[k].copy()
-        down = linked & self._delivered((self.n,), rng, self._link_loss)
-        self.messages_sent += int(linked.sum())
-        self.messages_lost += int(linked.sum() - down.sum())
-        value = np.where(down, self.centre_best_value, np.inf)
-        position = np.broadcast_to(self.centre_best_position, (self.n, 2)).copy()
+        n_linked = linked.sum(axis=-1)
+        up = linked & self._delivered(linked.shape, rng, self._link_loss)
+        self.sent += n_linked
+        self.lost += n_linked - up.sum(axis=-1)
+        values = np.where(up, self.self_best_value, np.inf)
+        k = np.argmin(values, axis=-1)[..., None]
+        best = np.take_along_axis(values, k, axis=-1)[..., 0]
+        better = best < self.centre_best_value  # no report arrived: best is inf, never better
+        best_position = np.take_along_axis(self.self_best_position, k[..., None],
+                                           axis=-2)[..., 0, :]
+        self.centre_best_value = np.where(better, best, self.centre_best_value)
+        self.centre_best_position = np.where(better[..., None], best_position,
+                                             self.centre_best_position)
+        down = linked & self._delivered(linked.shape, rng, self._link_loss)
+        self.sent += n_linked
+        self.lost += n_linked - down.sum(axis=-1)
+        value = np.where(down, self.centre_best_value[..., None], np.inf)
+        position = np.broadcast_to(self.centre_best_position[..., None, :],
+                                   linked.shape + (2,)).copy()
         return value, position
 
     def _via_neighbours(self, positions: np.ndarray, linked: np.ndarray,
                         rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Each robot hears the personal bests of linked robots within range."""
-        distance = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
-        link = (distance <= self.spec.comm_range) & linked[:, None] & linked[None, :]
-        np.fill_diagonal(link, False)
-        n_links = int(link.sum())
+        diff = positions[..., :, None, :] - positions[..., None, :, :]
+        distance = np.sqrt(np.einsum("...k,...k->...", diff, diff))
+        link = (distance <= self.spec.comm_range) & linked[..., :, None] & linked[..., None, :]
+        link &= ~np.eye(self.n, dtype=bool)
+        n_links = link.sum(axis=(-2, -1))
         pair_loss = None
         if self._link_loss is not None:  # a message crosses the sender's and the receiver's link
             li = self._link_loss
-            pair_loss = li[:, None] + li[None, :] - li[:, None] * li[None, :]
-        arrived = link & self._delivered((self.n, self.n), rng, pair_loss)
-        self.messages_sent += n_links
-        self.messages_lost += n_links - int(arrived.sum())
-        heard = np.where(arrived, self.self_best_value[None, :], np.inf)  # [receiver, sender]
-        k = np.argmin(heard, axis=1)
-        value = heard[np.arange(self.n), k]
-        position = self.self_best_position[k]
+            pair_loss = (li[..., :, None] + li[..., None, :]
+                         - li[..., :, None] * li[..., None, :])
+        arrived = link & self._delivered(link.shape, rng, pair_loss)
+        self.sent += n_links
+        self.lost += n_links - arrived.sum(axis=(-2, -1))
+        heard = np.where(arrived, self.self_best_value[..., None, :], np.inf)  # [recv, sender]
+        k = np.argmin(heard, axis=-1)[..., None]
+        value = np.take_along_axis(heard, k, axis=-1)[..., 0]
+        position = np.take_along_axis(self.self_best_position, k, axis=-2)
         return value, position
 
 
@@ -144,26 +182,26 @@ def nearest_neighbours(
     k: int,
     comm_range: float,
 ) -> np.ndarray:
-    """(N, k, 5) for each robot: the k nearest present robots within range.
+    """(..., N, k, 5) for each robot: the k nearest present robots within range.
 
     Each entry is (dx, dy, dvx, dvy, valid) relative to the robot, in the arena
-    frame, nearest first; unused entries are zero with valid = 0.
+    frame, nearest first; unused entries are zero with valid = 0. Leading
+    dimensions (arenas) are kept apart: a robot only sees its own arena's.
     """
-    n = positions.shape[0]
-    out = np.zeros((n, k, 5))
+    n = positions.shape[-2]
+    batch = positions.shape[:-2]
+    out = np.zeros(batch + (n, k, 5))
     if k == 0 or n < 2:
         return out
-    rel = positions[None, :, :] - positions[:, None, :]  # [i, j] = p_j - p_i
-    distance = np.linalg.norm(rel, axis=-1)
-    usable = present[None, :] & (distance <= comm_range)
-    np.fill_diagonal(usable, False)
+    rel = positions[..., None, :, :] - positions[..., :, None, :]  # [i, j] = p_j - p_i
+    distance = np.sqrt(np.einsum("...k,...k->...", rel, rel))
+    usable = present[..., None, :] & (distance <= comm_range) & ~np.eye(n, dtype=bool)
     distance = np.where(usable, distance, np.inf)
     m = min(k, n - 1)
-    order = np.argsort(distance, axis=1, kind="stable")[:, :m]
-    rows = np.arange(n)[:, None]
-    valid = np.isfinite(distance[rows, order])
-    out[:, :m, 0:2] = np.where(valid[..., None], rel[rows, order], 0.0)
-    rel_v = velocities[None, :, :] - velocities[:, None, :]
-    out[:, :m, 2:4] = np.where(valid[..., None], rel_v[rows, order], 0.0)
-    out[:, :m, 4] = valid
+    order = np.argsort(distance, axis=-1, kind="stable")[..., :m]
+    valid = np.isfinite(np.take_along_axis(distance, order, axis=-1))[..., None]
+    out[..., :m, 0:2] = np.where(valid, np.take_along_axis(rel, order[..., None], axis=-2), 0.0)
+    rel_v = velocities[..., None, :, :] - velocities[..., :, None, :]
+    out[..., :m, 2:4] = np.where(valid, np.take_along_axis(rel_v, order[..., None], axis=-2), 0.0)
+    out[..., :m, 4] = valid[..., 0]
     return out

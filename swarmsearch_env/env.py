@@ -121,6 +121,81 @@ def observation_layout(k_neighbours: int = 4) -> dict[str, slice]:
     }
 
 
+def build_observations(
+    layout: dict[str, slice],
+    estimate: np.ndarray,
+    poses: np.ndarray,
+    velocities: np.ndarray,
+    ir: np.ndarray,
+    bumper: np.ndarray,
+    fitness: np.ndarray,
+    comms: Comms,
+    neighbours: np.ndarray | None,
+    elapsed: float | np.ndarray,
+) -> np.ndarray:
+    """(..., N, obs_size) float32 observations, laid out as ``layout`` names them.
+
+    Arrays have the robots on axis -2 (or -1 for per-robot scalars) after any
+    leading arena axes; ``elapsed`` (share of max_time gone) is a scalar or one per arena. The
+    single env and the batched env both build their observations here.
+    """
+    size = layout["time_remaining"].stop
+    obs = np.zeros(estimate.shape[:-1] + (size,))
+    phi = poses[..., 2]
+    obs[..., layout["position"]] = estimate
+    obs[..., 2] = np.cos(phi)
+    obs[..., 3] = np.sin(phi)
+    obs[..., layout["velocity"]] = velocities
+    obs[..., layout["ir"]] = ir
+    obs[..., 16] = bumper
+    obs[..., 17] = fitness
+    obs[..., layout["self_best"]] = comms.self_best_position - estimate
+    obs[..., 20] = comms.self_best_value
+    obs[..., layout["swarm_best"]] = comms.known_best_position - estimate
+    obs[..., 23] = comms.known_best_value
+    if neighbours is not None:
+        obs[..., layout["neighbours"]] = neighbours.reshape(neighbours.shape[:-2] + (-1,))
+    obs[..., -1] = np.maximum(0.0, 1.0 - np.asarray(elapsed, dtype=float))[..., None]
+    return obs.astype(np.float32)
+
+
+def step_rewards(w: RewardWeights, previous_fitness: np.ndarray, fitness: np.ndarray,
+                 collisions: np.ndarray, energy: np.ndarray,
+                 newly_found: bool | np.ndarray) -> np.ndarray:
+    """Per-robot reward of one step (the terms of :class:`RewardWeights`)."""
+    reward = (w.improvement * (previous_fitness - fitness)
+              - w.time - w.collision * collisions - w.energy * energy)
+    return reward + w.found * np.asarray(newly_found, dtype=float)
+
+
+def metrics_record(
+    scenario: Scenario, names: list[str], *, found: bool, found_time: float | None,
+    time: float, finder: str | None, energy: np.ndarray, static: np.ndarray,
+    robot: np.ndarray, path_length: np.ndarray, dropped: np.ndarray, faults: list[dict],
+    messages_sent: int, messages_lost: int,
+) -> dict[str, Any]:
+    """Per-episode figures of one arena, as ``episode_metrics`` reports them."""
+    return {
+        "scenario": scenario.name,
+        "n_robots": len(names),
+        "success": bool(found),
+        "search_time": found_time if found else None,
+        "time": time,
+        "finder": finder,
+        "energy": {a: float(energy[i]) for i, a in enumerate(names)},
+        "energy_total": float(energy.sum()),
+        "collisions_static": {a: int(static[i]) for i, a in enumerate(names)},
+        "collisions_robot": {a: int(robot[i]) for i, a in enumerate(names)},
+        # a robot-robot contact counts once for each of the two robots
+        "collisions_total": int(static.sum() + robot.sum() // 2),
+        "path_length": {a: float(path_length[i]) for i, a in enumerate(names)},
+        "failed": [a for i, a in enumerate(names) if dropped[i]],
+        "faults": faults,
+        "messages_sent": int(messages_sent),
+        "messages_lost": int(messages_lost),
+    }
+
+
 def _resolve_scenario(scenario: str | Scenario, n_robots: int | None, seed: int) -> Scenario:
     if isinstance(scenario, Scenario):
         s = scenario
@@ -404,10 +479,7 @@ class SwarmSearchEnv(ParallelEnv):
         collisions = ((world.contacts.static_events - static_before)
                       + (world.contacts.robot_events - robot_before))
         energy = world.drive_state.energy - energy_before
-        reward = (w.improvement * (previous_fitness - self.fitness)
-                  - w.time - w.collision * collisions - w.energy * energy)
-        if newly_found:
-            reward = reward + w.found
+        reward = step_rewards(w, previous_fitness, self.fitness, collisions, energy, newly_found)
 
         obs = self._observations(estimate)
         truncated_all = self.steps >= self.max_steps and not self.found
@@ -543,30 +615,18 @@ class SwarmSearchEnv(ParallelEnv):
 
     def _observations(self, estimate: np.ndarray) -> np.ndarray:
         """(N, obs_size) float32 observations of every robot."""
-        world, comms, L = self.world, self.comms, self.layout
+        world = self.world
         ir = self.read_ir()
         self._last_ir = ir
-        obs = np.zeros((self.n_robots, self.obs_size))
-        phi = world.poses[:, 2]
-        obs[:, L["position"]] = estimate
-        obs[:, 2] = np.cos(phi)
-        obs[:, 3] = np.sin(phi)
-        obs[:, L["velocity"]] = world.velocities
-        obs[:, L["ir"]] = ir
-        obs[:, 16] = world.bumper
-        obs[:, 17] = self.fitness
-        obs[:, L["self_best"]] = comms.self_best_position - estimate
-        obs[:, 20] = comms.self_best_value
-        obs[:, L["swarm_best"]] = comms.known_best_position - estimate
-        obs[:, 23] = comms.known_best_value
+        neighbours = None
         if self.k_neighbours:
-            present = np.ones(self.n_robots, bool)  # stopped robots are still seen and told of
-            nb = nearest_neighbours(estimate, world.velocities[:, :2], present & self._linked(),
+            linked = self._linked()  # stopped robots are still seen and told of
+            nb = nearest_neighbours(estimate, world.velocities[:, :2], linked,
                                     self.k_neighbours, self.scenario.comms.comm_range)
-            nb = np.where(self._linked()[:, None, None], nb, 0.0)
-            obs[:, L["neighbours"]] = nb.reshape(self.n_robots, -1)
-        obs[:, -1] = max(0.0, 1.0 - self.time / self.max_time)
-        return obs.astype(np.float32)
+            neighbours = np.where(linked[:, None, None], nb, 0.0)
+        return build_observations(self.layout, estimate, world.poses, world.velocities, ir,
+                                  world.bumper, self.fitness, self.comms, neighbours,
+                                  self.time / self.max_time)
 
     # ----------------------------------------------------------------- infos, metrics
     def _agent_info(self, agent: str, events: list[dict]) -> dict[str, Any]:
@@ -587,31 +647,18 @@ class SwarmSearchEnv(ParallelEnv):
         """Per-episode figures: search time, success, energy, collisions, path lengths."""
         world = self.world
         names = self.possible_agents
-        return {
-            "scenario": self.scenario.name,
-            "n_robots": self.n_robots,
-            "success": bool(self.found),
-            "search_time": self.found_time if self.found else None,
-            "time": self.time,
-            "finder": self.finder,
-            "energy": {a: float(world.drive_state.energy[i]) for i, a in enumerate(names)},
-            "energy_total": float(world.drive_state.energy.sum()),
-            "collisions_static": {a: int(world.contacts.static_events[i])
-                                  for i, a in enumerate(names)},
-            "collisions_robot": {a: int(world.contacts.robot_events[i])
-                                 for i, a in enumerate(names)},
-            # a robot-robot contact counts once for each of the two robots
-            "collisions_total": int(world.contacts.static_events.sum()
-                                    + world.contacts.robot_events.sum() // 2),
-            "path_length": {a: float(self.path_length[i]) for i, a in enumerate(names)},
-            "failed": [a for i, a in enumerate(names) if self.faults.dropped[i]],
-            "faults": [e.as_dict() for e in self.faults.log],
-            "messages_sent": self.comms.messages_sent,
-            "messages_lost": self.comms.messages_lost,
-            "real_robots": {names[i]: {"url": self.scenario.robots[i].url,
-                                       **self.proxies[i].stats} for i in self.proxies},
-            "real_time_overruns": getattr(self, "proxy_overruns", 0) if self.proxies else 0,
-        }
+        metrics = metrics_record(
+            self.scenario, names, found=self.found, found_time=self.found_time,
+            time=self.time, finder=self.finder, energy=world.drive_state.energy,
+            static=world.contacts.static_events, robot=world.contacts.robot_events,
+            path_length=self.path_length, dropped=self.faults.dropped,
+            faults=[e.as_dict() for e in self.faults.log],
+            messages_sent=self.comms.messages_sent, messages_lost=self.comms.messages_lost)
+        metrics["real_robots"] = {names[i]: {"url": self.scenario.robots[i].url,
+                                             **self.proxies[i].stats} for i in self.proxies}
+        metrics["real_time_overruns"] = (getattr(self, "proxy_overruns", 0)
+                                         if self.proxies else 0)
+        return metrics
 
     # ----------------------------------------------------------------- state, render
     def state(self) -> np.ndarray:

@@ -9,11 +9,17 @@ body +x axis in the world frame; robot ``i`` is circle ``i`` of the circle array
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
+
+try:  # numba is a core dependency, but the package still works without it
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    njit = None
 
 # Rays are cast in blocks so that the (shapes x rays) work matrix stays below this many elements
 # (256 KB of float64): memory stays bounded and cache-sized, and the matrix product stays below
@@ -133,6 +139,81 @@ class StaticGeometry:
         if not starts:
             return cls(np.zeros((0, 2)), np.zeros((0, 2)))
         return cls(np.concatenate(starts), np.concatenate(ends))
+
+
+@dataclass(eq=False)
+class ArenaGeometry:
+    """The static segments of A arenas (each in its own local frame), padded to one array.
+
+    ``segments[a, :count[a]]`` are arena a's segments as rows ``[ax, ay, bx, by]`` (m); rows past
+    ``count[a]`` are padding (zeros) and never read.  ``geometries[a]`` is the same layout as a
+    :class:`StaticGeometry` (used by the numpy fallback of :meth:`IRSensors.read_arenas`).
+    Build with :meth:`from_geometries`; replace one arena's layout with :meth:`set_arena`.
+    """
+
+    segments: np.ndarray  # (A, S_max, 4) float64, C-contiguous
+    count: np.ndarray  # (A,) int64
+    geometries: list[StaticGeometry] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        seg = np.ascontiguousarray(self.segments, dtype=np.float64)
+        if seg.ndim != 3 or seg.shape[2] != 4:
+            raise ValueError(f"segments must have shape (A, S_max, 4), got {seg.shape}")
+        count = np.ascontiguousarray(self.count, dtype=np.int64).reshape(-1)
+        if count.shape != (seg.shape[0],):
+            raise ValueError(f"count must have shape ({seg.shape[0]},), got {count.shape}")
+        if np.any(count < 0) or np.any(count > seg.shape[1]):
+            raise ValueError(f"count must lie in [0, {seg.shape[1]}]: {count}")
+        self.segments = seg
+        self.count = count
+        if not self.geometries:
+            self.geometries = [
+                StaticGeometry(seg[a, : count[a], :2], seg[a, : count[a], 2:])
+                for a in range(seg.shape[0])  # per arena, at build time
+            ]
+        elif len(self.geometries) != seg.shape[0]:
+            raise ValueError(f"need {seg.shape[0]} geometries, got {len(self.geometries)}")
+
+    @classmethod
+    def from_geometries(cls, geoms: Sequence[StaticGeometry]) -> ArenaGeometry:
+        """Stack the segments of one StaticGeometry per arena (arena a is ``geoms[a]``)."""
+        geoms = list(geoms)
+        count = np.array([g.n_segments for g in geoms], dtype=np.int64)
+        s_max = int(count.max()) if count.size else 0
+        segments = np.zeros((len(geoms), s_max, 4))
+        for a, g in enumerate(geoms):  # per arena, at build time
+            segments[a, : g.n_segments, :2] = g.seg_a
+            segments[a, : g.n_segments, 2:] = g.seg_b
+        return cls(segments, count, geoms)
+
+    @property
+    def n_arenas(self) -> int:
+        """Number of arenas A."""
+        return int(self.segments.shape[0])
+
+    @property
+    def max_segments(self) -> int:
+        """S_max, the padded number of segments per arena."""
+        return int(self.segments.shape[1])
+
+    def set_arena(self, a: int, geometry: StaticGeometry) -> None:
+        """Replace arena a's segments (e.g. a reset on a new obstacle layout); grows S_max.
+
+        Growing replaces ``segments`` by a new, bigger array (do not hold on to the old one).
+        """
+        a = int(a)
+        if not 0 <= a < self.n_arenas:
+            raise IndexError(f"arena {a} out of range [0, {self.n_arenas})")
+        n = geometry.n_segments
+        if n > self.max_segments:
+            grown = np.zeros((self.n_arenas, n, 4))
+            grown[:, : self.max_segments] = self.segments
+            self.segments = grown
+        self.segments[a, :n, :2] = geometry.seg_a
+        self.segments[a, :n, 2:] = geometry.seg_b
+        self.segments[a, n:] = 0.0
+        self.count[a] = n
+        self.geometries[a] = geometry
 
 
 class _Block(NamedTuple):
@@ -307,6 +388,114 @@ def cast_rays(
     return batch.cast(max_range)
 
 
+# Culling slack (m): a segment or circle farther than mount radius + max_range (+ this) from a
+# robot's centre cannot be hit by its rays; the slack only keeps the test conservative.
+_CULL_SLACK = 1e-6
+
+
+def _cast_ir_arenas(poses, arena_first, segments, seg_count, radii, mount, offsets, max_range,
+                    min_range, out):  # pragma: no cover - compiled
+    """IR distances of every robot of every arena into ``out`` (M, K), the kernel of read_arenas.
+
+    Robot i of arena a (``arena_first[a] <= i < arena_first[a + 1]``) casts K rays against
+    ``segments[a, :seg_count[a]]`` and the circles (``poses[j, :2]``, ``radii[j]``) of the other
+    robots j of arena a; the same semantics as ``cast_rays`` in ``IRSensors.read``.  Writes
+    max(min(hit, max_range), min_range).  Segments and circles out of reach of a robot are culled
+    once per robot, before its K rays; the per-ray tests are written without branches (selects),
+    which made the kernel 2.5x faster than with early-outs (random branches mispredict).
+    """
+    n_arenas = seg_count.shape[0]
+    n_sensors = offsets.shape[0]
+    cos_off = np.empty(n_sensors)
+    sin_off = np.empty(n_sensors)
+    for k in range(n_sensors):
+        cos_off[k] = math.cos(offsets[k])
+        sin_off[k] = math.sin(offsets[k])
+    n_max = 0
+    for a in range(n_arenas):
+        n_max = max(n_max, arena_first[a + 1] - arena_first[a])
+    near_seg = np.empty((max(segments.shape[1], 1), 4))  # rows [ax, ay, ex, ey] within reach
+    near_circle = np.empty((max(n_max, 1), 3))  # rows [cx, cy, r] within reach
+    for a in range(n_arenas):
+        lo = arena_first[a]
+        hi = arena_first[a + 1]
+        for i in range(lo, hi):
+            px = poses[i, 0]
+            py = poses[i, 1]
+            reach = mount[i] + max_range + _CULL_SLACK
+            # the segments within reach (distance from the centre to the closest point); every
+            # segment is written, the count only advances past those within reach
+            n_seg = 0
+            for s in range(seg_count[a]):
+                ax = segments[a, s, 0]
+                ay = segments[a, s, 1]
+                ex = segments[a, s, 2] - ax
+                ey = segments[a, s, 3] - ay
+                rx = px - ax
+                ry = py - ay
+                len2 = ex * ex + ey * ey
+                u = (rx * ex + ry * ey) / len2 if len2 > 0.0 else 0.0
+                u = min(max(u, 0.0), 1.0)
+                gx = rx - u * ex
+                gy = ry - u * ey
+                near_seg[n_seg, 0] = ax
+                near_seg[n_seg, 1] = ay
+                near_seg[n_seg, 2] = ex
+                near_seg[n_seg, 3] = ey
+                n_seg += gx * gx + gy * gy <= reach * reach
+            # the other robots of this arena within reach
+            n_circle = 0
+            for j in range(lo, hi):
+                lim = reach + radii[j]
+                gx = poses[j, 0] - px
+                gy = poses[j, 1] - py
+                near_circle[n_circle, 0] = poses[j, 0]
+                near_circle[n_circle, 1] = poses[j, 1]
+                near_circle[n_circle, 2] = radii[j]
+                n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
+            c_phi = math.cos(poses[i, 2])
+            s_phi = math.sin(poses[i, 2])
+            for k in range(n_sensors):
+                dx = c_phi * cos_off[k] - s_phi * sin_off[k]  # heading phi + offsets[k]
+                dy = s_phi * cos_off[k] + c_phi * sin_off[k]
+                ox = dx * mount[i] + px
+                oy = dy * mount[i] + py
+                best = max_range
+                # circles, b = (o-c).d, q = |o-c|^2 - r^2: a start inside (q <= 0) hits at 0;
+                # else the near root -b - sqrt(b^2 - q) if the line meets the circle ahead
+                for c in range(n_circle):
+                    gx = ox - near_circle[c, 0]
+                    gy = oy - near_circle[c, 1]
+                    r = near_circle[c, 2]
+                    q = gx * gx + gy * gy - r * r
+                    b = gx * dx + gy * dy
+                    h = b * b - q
+                    t = -b - math.sqrt(max(h, 0.0))
+                    inside = q <= 0.0
+                    t = 0.0 if inside else t
+                    hit = inside | ((h >= 0.0) & (t >= 0.0))  # t >= 0 needs b < 0
+                    best = t if (hit & (t < best)) else best
+                # segments: o + t d = a + s e at t = (a-o) x e / (d x e), s = (a-o) x d / (d x e);
+                # parallel (d x e = 0): t and s are inf or NaN, which fail the tests (a miss)
+                for c in range(n_seg):
+                    ex = near_seg[c, 2]
+                    ey = near_seg[c, 3]
+                    inv = 1.0 / (dx * ey - dy * ex)
+                    wx = near_seg[c, 0] - ox
+                    wy = near_seg[c, 1] - oy
+                    t = (wx * ey - wy * ex) * inv
+                    u = (wx * dy - wy * dx) * inv
+                    hit = (t >= 0.0) & (t < best) & (u >= 0.0) & (u <= 1.0)
+                    best = t if hit else best
+                out[i, k] = max(best + 0.0, min_range)  # + 0.0: no -0.0
+
+
+_ir_arenas_kernel = (
+    njit(cache=True, nogil=True, error_model="numpy")(_cast_ir_arenas) if njit is not None
+    else None
+)
+
+
 @dataclass(frozen=True)
 class IRSpec:
     """The Robotino infrared distance sensors (PARAMETERS.md, Sensors)."""
@@ -437,6 +626,97 @@ class IRSensors:
             volts += rng.normal(0.0, self.spec.noise_std_volts, size=volts.shape)
             return volts_to_distance(volts, self.spec)
         return np.maximum(dist, self.spec.min_range, out=dist)
+
+    def read_arenas(
+        self,
+        poses: np.ndarray,
+        arena_first: np.ndarray,
+        geometry: ArenaGeometry,
+        radii: np.ndarray,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
+        """Distances (M, K) in m for robots of many arenas, each seeing only its own arena.
+
+        This IRSensors must be built for all M robots (``n_robots`` = M).  Robot rows
+        ``arena_first[a]:arena_first[a + 1]`` (arena_first (A+1,), from 0 to M) belong to arena
+        a; poses (M, 3) are in each arena's local frame; radii (M,) are the body radii (the
+        circles the other robots of the arena see).  Each robot's rays are cast against its
+        arena's segments and the other robots of its arena, exactly as ``read`` would for that
+        arena alone; noise as in ``read`` (one (M, K) draw, in robot order, the same numbers as
+        one ``read`` per arena in arena order with the same rng).  Compiled with numba (one
+        kernel, no Python loop per robot); without numba, one ``read`` per arena.
+        """
+        poses, first, radii = self._check_arena_args(poses, arena_first, geometry, radii)
+        kernel = _ir_arenas_kernel
+        if kernel is None:  # pragma: no cover - exercised only where numba is missing
+            dist = self._read_arenas_numpy(poses, first, geometry, radii, rng=None, clip=False)
+        else:
+            dist = np.empty((self.n_robots, self.spec.n_sensors))
+            kernel(poses, first, geometry.segments, geometry.count, radii, self.mount_radius,
+                   self.offsets, float(self.spec.max_range), 0.0, dist)
+        return self._finish_reading(dist, rng)
+
+    def _check_arena_args(
+        self, poses: np.ndarray, arena_first: np.ndarray, geometry: ArenaGeometry,
+        radii: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The arguments of read_arenas as contiguous float64 / int64 arrays, checked."""
+        n = self.n_robots
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        if poses.shape != (n, 3):
+            raise ValueError(f"poses must have shape ({n}, 3), got {poses.shape}")
+        first = np.ascontiguousarray(arena_first, dtype=np.int64).reshape(-1)
+        if first.shape != (geometry.n_arenas + 1,):
+            raise ValueError(
+                f"arena_first must have shape ({geometry.n_arenas + 1},) for "
+                f"{geometry.n_arenas} arenas, got {first.shape}"
+            )
+        if first[0] != 0 or first[-1] != n or np.any(first[1:] < first[:-1]):
+            raise ValueError(f"arena_first must ascend from 0 to {n}: {first}")
+        radii = np.ascontiguousarray(
+            np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,))
+        )
+        return poses, first, radii
+
+    def _finish_reading(self, dist: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """Noise and clipping of raw distances (min(hit, max_range)), exactly as in ``read``."""
+        if rng is not None and self.spec.noise_std_volts > 0.0:
+            volts = distance_to_volts(dist, self.spec)
+            volts += rng.normal(0.0, self.spec.noise_std_volts, size=volts.shape)
+            return volts_to_distance(volts, self.spec)
+        return np.maximum(dist, self.spec.min_range, out=dist)
+
+    def _read_arenas_numpy(
+        self,
+        poses: np.ndarray,
+        arena_first: np.ndarray,
+        geometry: ArenaGeometry,
+        radii: np.ndarray,
+        rng: np.random.Generator | None = None,
+        clip: bool = True,
+    ) -> np.ndarray:
+        """read_arenas by one numpy ``read`` per arena (the reference, and the fallback).
+
+        ``clip=False`` (with rng None): the raw distances min(hit, max_range), unclipped.
+        """
+        poses, first, radii = self._check_arena_args(poses, arena_first, geometry, radii)
+        readers: dict[int, IRSensors] = self.__dict__.setdefault("_arena_readers", {})
+        raw_spec = replace(self.spec, min_range=0.0, noise_std_volts=0.0)
+        dist = np.empty((self.n_robots, self.spec.n_sensors))
+        for a in range(geometry.n_arenas):  # per arena: the reference, not the fast path
+            lo, hi = int(first[a]), int(first[a + 1])
+            if hi == lo:
+                continue
+            reader = readers.get(a)
+            if reader is None or reader.n_robots != hi - lo or reader.spec != raw_spec:
+                reader = readers[a] = IRSensors(raw_spec, hi - lo)
+            reader.mount_radius[:] = self.mount_radius[lo:hi]
+            dist[lo:hi] = reader.read(
+                poses[lo:hi], geometry.geometries[a], poses[lo:hi, :2], radii[lo:hi]
+            )
+        if not clip:
+            return dist
+        return self._finish_reading(dist, rng)
 
 
 def bumper_contact(

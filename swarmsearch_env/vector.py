@@ -46,11 +46,11 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
+from .batched import LAYOUT_RETRIES, BatchedSwarmSearch
 from .env import SwarmSearchEnv
 from .scenario import Scenario, ScenarioError, random_layout
 
 EnvSource = SwarmSearchEnv | Callable[[], SwarmSearchEnv]
-LAYOUT_RETRIES = 10  # new random layouts drawn when one cannot be built
 
 
 def action_limits(env: SwarmSearchEnv) -> np.ndarray:
@@ -273,6 +273,119 @@ class SwarmVecEnv(VecEnv):
         return [env.render() for env in self.envs]
 
 
+class BatchedVecEnv(VecEnv):
+    """Many arenas as one SB3 ``VecEnv`` on the batched env: the fast path for training.
+
+    The same slots, masking, auto-reset and infos as :class:`SwarmVecEnv`
+    (see the module docstring), but every arena is stepped in one
+    :class:`~swarmsearch_env.batched.BatchedSwarmSearch`, so a step costs one
+    pass of Python for all arenas. Per-step infos carry only ``"active"``;
+    the slots of an arena that ends carry ``terminal_observation``,
+    ``TimeLimit.truncated``, ``is_success`` and ``metrics``. ``seed(s)`` seeds
+    the whole batch at the next reset (same seed and arena count: same run).
+    Real robots and rendering need :class:`SwarmVecEnv`.
+    """
+
+    def __init__(self, template: SwarmSearchEnv, n_arenas: int, *,
+                 normalize_actions: bool = True, layout_pool: LayoutPool | None = None) -> None:
+        self.template = template
+        self.layout_pool = layout_pool
+        self.batch = BatchedSwarmSearch(template, n_arenas,
+                                        layouts=None if layout_pool is None else layout_pool.draw)
+        self.n_arenas = int(n_arenas)
+        self.n_robots = template.n_robots
+        self.obs_size = template.obs_size
+        self.normalize_actions = normalize_actions
+        self.limits = action_limits(template)
+        if normalize_actions:
+            action_space = unit_action_space()
+        else:
+            action_space = gymnasium.spaces.Box(-self.limits, self.limits, dtype=np.float32)
+        observation_space = template.observation_space(template.possible_agents[0])
+        super().__init__(self.n_arenas * self.n_robots, observation_space, action_space)
+        self._seed: int | None = None
+        self._actions = np.zeros((self.n_arenas, self.n_robots, 3))
+
+    @property
+    def active(self) -> np.ndarray:
+        """(num_envs,) bool: slots whose robot has not failed."""
+        return self.batch.alive.reshape(-1)
+
+    def arena_of(self, slot: int) -> int:
+        """The arena that slot ``slot`` belongs to."""
+        return slot // self.n_robots
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed the whole batch at the next reset (one seed per slot returned, all the same)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._seed = seed
+        return [seed] * self.num_envs
+
+    def reset(self) -> VecEnvObs:
+        obs = self.batch.reset(self._seed)
+        self._seed = None
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        self._reset_options()
+        return obs.reshape(self.num_envs, self.obs_size)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions, dtype=np.float32).reshape(self.n_arenas, self.n_robots, 3)
+        if self.normalize_actions:
+            self._actions = scale_actions(actions, self.limits)
+        else:
+            self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        batch, n = self.batch, self.n_robots
+        obs, rewards, done, time_limit = batch.step(self._actions)
+        infos: list[dict[str, Any]] = [{"active": a} for a in batch.alive.reshape(-1).tolist()]
+        if done.any():
+            for a in np.flatnonzero(done).tolist():
+                metrics = batch.episode_metrics(a)
+                success = bool(batch.found[a])
+                for i in range(n):
+                    info = infos[a * n + i]
+                    info["terminal_observation"] = obs[a, i].copy()
+                    info["TimeLimit.truncated"] = bool(time_limit[a])
+                    info["is_success"] = success
+                    info["metrics"] = metrics
+            fresh = batch.reset_arenas(done)
+            obs[done] = fresh[done]
+        dones = np.repeat(done, n)
+        return obs.reshape(self.num_envs, self.obs_size), rewards.reshape(-1), dones, infos
+
+    def close(self) -> None:
+        self.template.close()
+
+    def _target(self, attr_name: str) -> Any:
+        return self.batch if hasattr(self.batch, attr_name) else self.template
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """Attribute of the batch (or of its template env); every slot gets the same."""
+        value = getattr(self._target(attr_name), attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set an attribute of the batch (or of its template env), for every arena."""
+        setattr(self._target(attr_name), attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        """Call a method of the batch (or of its template env) once; every slot gets the result."""
+        result = getattr(self._target(method_name), method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gymnasium.Wrapper],
+                       indices: VecEnvIndices = None) -> list[bool]:
+        """The arenas are never wrapped by a Gymnasium wrapper."""
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """The batched env does not render (use SwarmVecEnv for videos)."""
+        return [None for _ in range(self.n_arenas)]
+
+
 def _clean_info(info: dict[str, Any], copy: bool = True) -> dict[str, Any]:
     """A slot's info: the env's agent info, its episode metrics renamed to ``"metrics"``."""
     if copy:
@@ -289,14 +402,19 @@ def make_vec_env(
     seed: int | None = None,
     normalize_actions: bool = True,
     layout_pool: int = 0,
+    batched: bool | None = None,
     **env_options: Any,
-) -> SwarmVecEnv:
-    """A :class:`SwarmVecEnv` of ``n_arenas`` arenas (scenarios cycled if a list is given).
+) -> SwarmVecEnv | BatchedVecEnv:
+    """A VecEnv of ``n_arenas`` arenas of the env, every robot a slot.
 
     ``env_options`` go to :func:`~swarmsearch_env.parallel_env`; ``dead_agents`` is
-    "keep" unless given. With ``seed``, arena ``j`` is first reset with ``seed + j``.
-    With ``randomize_layout=True`` and ``layout_pool=K > 0``, layouts come from a
-    :class:`LayoutPool` of K (seeded with ``seed``) instead of being built every reset.
+    "keep" unless given. With ``randomize_layout=True`` and ``layout_pool=K > 0``,
+    layouts come from a :class:`LayoutPool` of K (seeded with ``seed``) instead of
+    being built every reset. ``batched`` (default: whenever it can) gives a
+    :class:`BatchedVecEnv`, which steps all arenas at once; it needs one scenario,
+    simulated robots only and ``dead_agents="keep"``. Otherwise (``batched=False``,
+    a list of scenarios, real robots, rendering) it is a :class:`SwarmVecEnv` of
+    one SwarmSearchEnv per arena, where arena ``j`` is first reset with ``seed + j``.
     """
     if n_arenas < 1:
         raise ValueError(f"n_arenas must be >= 1, got {n_arenas}")
@@ -307,10 +425,22 @@ def make_vec_env(
     pool = None
     if layout_pool > 0 and options.get("randomize_layout"):
         options["randomize_layout"] = False
-    envs = [SwarmSearchEnv(scenarios[j % len(scenarios)], **options) for j in range(n_arenas)]
+    can_batch = (len(scenarios) == 1 and options["dead_agents"] == "keep"
+                 and not options.get("real_robots") and options.get("render_mode") is None)
+    if batched and not can_batch:
+        raise ValueError("batched=True needs one scenario, dead_agents='keep', no real robots "
+                         "and no render_mode")
+    use_batch = can_batch if batched is None else batched
+    n_envs = 1 if use_batch else n_arenas
+    envs = [SwarmSearchEnv(scenarios[j % len(scenarios)], **options) for j in range(n_envs)]
     if layout_pool > 0 and env_options.get("randomize_layout"):
         pool = LayoutPool(layout_pool, envs[0].n_robots, envs[0].max_time, seed=seed)
-    venv = SwarmVecEnv(envs, normalize_actions=normalize_actions, layout_pool=pool)
+    venv: SwarmVecEnv | BatchedVecEnv
+    if use_batch:
+        venv = BatchedVecEnv(envs[0], n_arenas, normalize_actions=normalize_actions,
+                             layout_pool=pool)
+    else:
+        venv = SwarmVecEnv(envs, normalize_actions=normalize_actions, layout_pool=pool)
     if seed is not None:
         venv.seed(seed)
     return venv

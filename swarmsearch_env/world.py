@@ -11,6 +11,13 @@ and forces written with pymunk's batch API, one call for all robots.
 Robots of kind "real" are kinematic bodies that follow a measured pose set
 from outside (:meth:`World.set_external_pose`): simulated robots collide with
 them but cannot push them.
+
+A world can hold several arenas (``World([scenario_a, scenario_b, ...])``):
+they share one pymunk Space, laid out side by side far enough apart that
+nothing crosses between them, so one batch read, one drive kernel call and one
+``space.step`` serve every robot of every arena (the batched env of
+:mod:`swarmsearch_env.batched`). Poses are always given and reported in each
+arena's own frame; :meth:`World.reset_arena` restarts one arena in place.
 """
 
 from __future__ import annotations
@@ -23,6 +30,11 @@ import pymunk
 import pymunk.batch as pmb
 
 from . import drive_kernel
+
+try:  # numba is a core dependency, but the package still works without it
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    njit = None
 from .robotino import DriveModel, DriveState, RobotinoParams, make_params
 from .scenario import Scenario
 
@@ -30,9 +42,12 @@ WALL_THICKNESS = 0.2  # m, walls are boxes outside the arena so nothing tunnels 
 ROBOT_FRICTION = 0.3  # bumper strip against walls, obstacles and other robots (unconfirmed)
 STATIC_FRICTION = 0.5
 COLLISION_SLOP = 5e-4  # m; pymunk's default (0.1) assumes pixels, not metres
+ARENA_GAP = 1.0  # m of empty space between the walls of neighbouring arenas
 
 _ROBOT_TYPE = 1
 _STATIC_TYPE = 2
+_ARBITER_FIELDS = (pmb.ArbiterFields.BODY_A_ID | pmb.ArbiterFields.BODY_B_ID
+                   | pmb.ArbiterFields.IS_FIRST_CONTACT)
 
 _READ_FIELDS = pmb.BodyFields.ANGLE | pmb.BodyFields.VELOCITY | pmb.BodyFields.ANGULAR_VELOCITY
 _STATE_FIELDS = pmb.BodyFields.POSITION | _READ_FIELDS
@@ -65,9 +80,89 @@ _READ_COLUMNS = _batch_columns(_READ_FIELDS, ("phi", "vx", "vy", "omega"))
 _STATE_COLUMNS = _batch_columns(_STATE_FIELDS, ("x", "y", "phi", "vx", "vy", "omega"))
 
 
+def _arbiter_columns() -> np.ndarray:
+    """Columns [body a id, body b id, is first contact] of a batch arbiter read, probed."""
+    space = pymunk.Space()
+    body = pymunk.Body(1.0, 1.0)
+    space.add(body, pymunk.Circle(body, 0.5),
+              pymunk.Poly(space.static_body, [(-1, -1), (1, -1), (1, -0.4), (-1, -0.4)]))
+    space.step(0.01)
+    buffer = pmb.Buffer()
+    pmb.get_space_arbiters(space, _ARBITER_FIELDS, buffer)
+    row = np.frombuffer(buffer.int_buf(), dtype=np.uintp)
+    ids = {body.id, space.static_body.id}
+    id_columns = [k for k in range(3) if int(row[k]) in ids]
+    (first,) = [k for k in range(3) if k not in id_columns]
+    if row.size != 3 or len(id_columns) != 2 or row[first] != 1:
+        raise RuntimeError(f"unexpected pymunk arbiter batch layout: {row.tolist()}")
+    return np.array(id_columns + [first], dtype=np.intp)
+
+
+_ARBITER_COLUMNS = _arbiter_columns()
+
+
+def _count_contacts(ints, columns, sorted_ids, robot_of_sorted, static_events, robot_events,
+                    touching, touched):  # pragma: no cover - compiled
+    """Contact bookkeeping from one batch read of the Space's active arbiters.
+
+    ``ints`` holds (body a id, body b id, first contact) per arbiter; a body
+    that is not a robot is the static body (walls and obstacles).
+    """
+    touching[:] = 0
+    n_ids = sorted_ids.shape[0]
+    pair = np.empty(2, np.int64)
+    for k in range(ints.shape[0] // 3):
+        row = ints[3 * k: 3 * k + 3]
+        first = row[columns[2]] != 0
+        robots = 0
+        for side in range(2):
+            key = row[columns[side]]
+            j = np.searchsorted(sorted_ids, key)
+            if j < n_ids and sorted_ids[j] == key:
+                pair[robots] = robot_of_sorted[j]
+                robots += 1
+        for m in range(robots):
+            i = pair[m]
+            touching[i] += 1
+            touched[i] = True
+            if first:
+                if robots == 2:
+                    robot_events[i] += 1
+                else:
+                    static_events[i] += 1
+
+
+def _count_contacts_numpy(ints, columns, sorted_ids, robot_of_sorted, static_events,
+                          robot_events, touching, touched) -> None:
+    """The same bookkeeping as ``_count_contacts``, in numpy (when numba is missing)."""
+    rows = ints.reshape(-1, 3)
+    touching[:] = 0
+    if not rows.shape[0]:
+        return
+    index = []
+    for side in range(2):
+        key = rows[:, columns[side]]
+        j = np.minimum(np.searchsorted(sorted_ids, key), sorted_ids.size - 1)
+        index.append(np.where(sorted_ids[j] == key, robot_of_sorted[j], -1))
+    a, b = index
+    first = rows[:, columns[2]] != 0
+    both = (a >= 0) & (b >= 0)
+    n = touching.size
+    for side in (a, b):
+        mine = side >= 0
+        touching += np.bincount(side[mine], minlength=n)
+        robot_events += np.bincount(side[mine & both & first], minlength=n)
+        static_events += np.bincount(side[mine & ~both & first], minlength=n)
+    touched |= touching > 0
+
+
+count_contacts = (njit(cache=True, nogil=True)(_count_contacts) if njit is not None
+                  else _count_contacts_numpy)
+
+
 @dataclass
 class Contacts:
-    """Contact bookkeeping per robot, updated by pymunk begin/separate callbacks."""
+    """Contact bookkeeping per robot, read off the Space's arbiters after every substep."""
 
     touching: np.ndarray  # (N,) int, shapes currently in contact
     static_events: np.ndarray  # (N,) int, contacts begun with walls or obstacles
@@ -76,28 +171,44 @@ class Contacts:
 
 
 class World:
-    """One arena with its robots, simulated through pymunk and the Robotino drive model."""
+    """Arenas with their robots, simulated through pymunk and the Robotino drive model.
+
+    ``scenario`` is one Scenario (one arena) or a sequence of them (one arena
+    each, same timing); robots are numbered arena by arena, those of arena
+    ``a`` being ``arena_first[a]:arena_first[a + 1]``.
+    """
 
     def __init__(
         self,
-        scenario: Scenario,
+        scenario: Scenario | Sequence[Scenario],
         params: Sequence[RobotinoParams] | None = None,
         *,
         full_electrical: bool = False,
         compiled: bool | None = None,
     ) -> None:
-        self.scenario = scenario
+        scenarios = (scenario,) if isinstance(scenario, Scenario) else tuple(scenario)
+        if not scenarios:
+            raise ValueError("a World needs at least one scenario")
+        timings = {(s.timing.control_dt, s.timing.substeps) for s in scenarios}
+        if len(timings) > 1:
+            raise ValueError(f"the arenas of one World need the same timing, got {sorted(timings)}")
+        self.scenarios: tuple[Scenario, ...] = scenarios
+        self.scenario = scenarios[0]
+        self.n_arenas = len(scenarios)
+        counts = [len(s.robots) for s in scenarios]
+        self.arena_first = np.concatenate([[0], np.cumsum(counts)]).astype(np.intp)
+        self.arena_of = np.repeat(np.arange(self.n_arenas), counts)
         if params is None:
-            params = [make_params(r.preset, r.params) for r in scenario.robots]
-        if len(params) != len(scenario.robots):
+            params = [make_params(r.preset, r.params) for s in scenarios for r in s.robots]
+        if len(params) != self.arena_first[-1]:
             raise ValueError(
-                f"got {len(params)} robot parameter sets for {len(scenario.robots)} robots"
+                f"got {len(params)} robot parameter sets for {self.arena_first[-1]} robots"
             )
         self.params: tuple[RobotinoParams, ...] = tuple(params)
-        self.names: tuple[str, ...] = tuple(r.name for r in scenario.robots)
+        self.names: tuple[str, ...] = tuple(r.name for s in scenarios for r in s.robots)
         self.n_robots = len(self.params)
-        self.control_dt = float(scenario.timing.control_dt)
-        self.substeps = int(scenario.timing.substeps)
+        self.control_dt = float(self.scenario.timing.control_dt)
+        self.substeps = int(self.scenario.timing.substeps)
         self.dt = self.control_dt / self.substeps
         self.drive = DriveModel(self.params, full_electrical=full_electrical)
         self.drive_state = DriveState.zeros(self.n_robots)
@@ -110,14 +221,26 @@ class World:
         self.compiled = bool(compiled)
         self._kernel_params = drive_kernel.parameter_matrix(self.drive)
         self._ones = np.ones((self.n_robots, 3))
-        self.external = np.array([r.kind == "real" for r in scenario.robots], dtype=bool)
+        self.external = np.array([r.kind == "real" for s in scenarios for r in s.robots],
+                                 dtype=bool)
         self.simulated = ~self.external
         self.body_radius = np.array([p.body_radius for p in self.params])
         self.time = 0.0
+        self._layout_offsets()
         self._build_space()
         self.poses = np.zeros((self.n_robots, 3))
         self.velocities = np.zeros((self.n_robots, 3))
         self._read_state()
+
+    def _layout_offsets(self) -> None:
+        """Place the arenas on a grid of equal cells, arena 0 at the origin of its own frame."""
+        spans = [max(x1 - x0, y1 - y0) for x0, x1, y0, y1 in
+                 (s.arena.bounds() for s in self.scenarios)]
+        self.cell = max(spans) + 2 * WALL_THICKNESS + ARENA_GAP
+        columns = int(np.ceil(np.sqrt(self.n_arenas)))
+        a = np.arange(self.n_arenas)
+        self.arena_offsets = self.cell * np.column_stack([a % columns, a // columns]).astype(float)
+        self.offsets = self.arena_offsets[self.arena_of]  # (N, 2), per robot
 
     # ------------------------------------------------------------------ build
     def _build_space(self) -> None:
@@ -125,7 +248,41 @@ class World:
         space.gravity = (0.0, 0.0)
         space.collision_slop = COLLISION_SLOP
         space.iterations = 10
-        xmin, xmax, ymin, ymax = self.scenario.arena.bounds()
+        self.space = space
+        self._static_shapes: list[list[pymunk.Shape]] = [[] for _ in range(self.n_arenas)]
+        for a in range(self.n_arenas):
+            self._add_statics(a, self.scenarios[a])
+
+        self.bodies: list[pymunk.Body] = []
+        for i, p in enumerate(self.params):
+            if self.external[i]:
+                body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            else:
+                body = pymunk.Body(
+                    float(self.drive.body_mass[i]), float(self.drive.body_inertia[i])
+                )
+            shape = pymunk.Circle(body, p.body_radius)
+            shape.friction = ROBOT_FRICTION
+            shape.elasticity = 0.0
+            shape.collision_type = _ROBOT_TYPE
+            self.bodies.append(body)
+            self._place_body(body, self._spec_pose(i) + np.r_[self.offsets[i], 0.0])
+            space.add(body, shape)
+
+        n = self.n_robots
+        self.contacts = Contacts(
+            np.zeros(n, int), np.zeros(n, int), np.zeros(n, int), np.zeros(n, bool)
+        )
+        self._buffer = pmb.Buffer()
+        self._index_rows()
+
+    def _spec_pose(self, i: int) -> np.ndarray:
+        a = int(self.arena_of[i])
+        return np.asarray(self.scenarios[a].robots[i - self.arena_first[a]].pose, dtype=float)
+
+    def _add_statics(self, a: int, scenario: Scenario) -> None:
+        """Arena ``a``'s walls (boxes outside it) and obstacles, offset to its grid cell."""
+        xmin, xmax, ymin, ymax = scenario.arena.bounds()
         t = WALL_THICKNESS
         walls = [
             [(xmin - t, ymin - t), (xmax + t, ymin - t), (xmax + t, ymin), (xmin - t, ymin)],
@@ -133,63 +290,40 @@ class World:
             [(xmin - t, ymin), (xmin, ymin), (xmin, ymax), (xmin - t, ymax)],
             [(xmax, ymin), (xmax + t, ymin), (xmax + t, ymax), (xmax, ymax)],
         ]
-        polygons = walls + [np.asarray(o.vertices()).tolist() for o in self.scenario.obstacles]
+        polygons = walls + [np.asarray(o.vertices()).tolist() for o in scenario.obstacles]
+        ox, oy = self.arena_offsets[a]
         for verts in polygons:
-            shape = pymunk.Poly(space.static_body, [tuple(v) for v in verts], radius=0.0)
+            shape = pymunk.Poly(self.space.static_body,
+                                [(float(x) + ox, float(y) + oy) for x, y in verts], radius=0.0)
             shape.friction = STATIC_FRICTION
             shape.elasticity = 0.0
             shape.collision_type = _STATIC_TYPE
-            space.add(shape)
-
-        self.bodies: list[pymunk.Body] = []
-        for i, (spec, p) in enumerate(zip(self.scenario.robots, self.params, strict=True)):
-            if self.external[i]:
-                body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            else:
-                body = pymunk.Body(
-                    float(self.drive.body_mass[i]), float(self.drive.body_inertia[i])
-                )
-            x, y, phi = spec.pose
-            body.position = (float(x), float(y))
-            body.angle = float(phi)
-            shape = pymunk.Circle(body, p.body_radius)
-            shape.friction = ROBOT_FRICTION
-            shape.elasticity = 0.0
-            shape.collision_type = _ROBOT_TYPE
-            space.add(body, shape)
-            self.bodies.append(body)
-            shape.robot_index = i  # read back by the contact callbacks (survives pickling)
-
-        n = self.n_robots
-        self.contacts = Contacts(
-            np.zeros(n, int), np.zeros(n, int), np.zeros(n, int), np.zeros(n, bool)
-        )
-        space.on_collision(_ROBOT_TYPE, _STATIC_TYPE, begin=self._begin_static,
-                           separate=self._separate_static)
-        space.on_collision(_ROBOT_TYPE, _ROBOT_TYPE, begin=self._begin_robot,
-                           separate=self._separate_robot)
-        self.space = space
-
-        self._buffer = pmb.Buffer()
-        self._index_rows()
+            self.space.add(shape)
+            self._static_shapes[a].append(shape)
 
     def _index_rows(self) -> None:
         """Map the batch API's body order (which includes the static body) to robot indices."""
         pmb.get_space_bodies(self.space, pmb.BodyFields.BODY_ID, self._buffer)
         ids = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).copy()
         self._buffer.clear()
-        row_of = {int(k): row for row, k in enumerate(ids)}
         n = self.n_robots
+        if getattr(self, "_body_ids", None) is None or len(self._body_ids) != n:
+            self._body_ids = np.array([b.id for b in self.bodies], dtype=np.uintp)
         self._n_rows = len(ids)
-        self._robot_rows = np.array([row_of[b.id] for b in self.bodies])
+        order = np.argsort(ids, kind="stable")
+        self._robot_rows = order[np.searchsorted(ids[order], self._body_ids)]
         # usually the robots come first and the static body last: then rows are a slice
         self._prefix_rows = bool(np.array_equal(self._robot_rows, np.arange(n)))
         self._force_buffer = pmb.Buffer()
+        self._arbiter_buffer = pmb.Buffer()
         self._forces = np.zeros((self._n_rows, 3))
+        order = np.argsort(self._body_ids)
+        self._sorted_ids = self._body_ids[order]
+        self._robot_of_sorted = order.astype(np.int64)
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for key in ("_buffer", "_force_buffer"):  # cffi buffers: rebuilt on unpickling
+        for key in ("_buffer", "_force_buffer", "_arbiter_buffer"):  # cffi: rebuilt on unpickling
             state.pop(key)
         return state
 
@@ -197,32 +331,8 @@ class World:
         self.__dict__.update(state)
         self._buffer = pmb.Buffer()
         self._force_buffer = pmb.Buffer()
+        self._body_ids = None  # ids are not kept across a pickle
         self._index_rows()  # an unpickled Space may list its bodies in another order
-
-    def _robot_index(self, shape: pymunk.Shape) -> int:
-        return shape.robot_index  # type: ignore[attr-defined]
-
-    def _begin_static(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        i = self._robot_index(arbiter.shapes[0])
-        self.contacts.touching[i] += 1
-        self.contacts.static_events[i] += 1
-        self.contacts.touched[i] = True
-
-    def _separate_static(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        i = self._robot_index(arbiter.shapes[0])
-        self.contacts.touching[i] = max(0, self.contacts.touching[i] - 1)
-
-    def _begin_robot(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        for shape in arbiter.shapes:
-            i = self._robot_index(shape)
-            self.contacts.touching[i] += 1
-            self.contacts.robot_events[i] += 1
-            self.contacts.touched[i] = True
-
-    def _separate_robot(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        for shape in arbiter.shapes:
-            i = self._robot_index(shape)
-            self.contacts.touching[i] = max(0, self.contacts.touching[i] - 1)
 
     # ------------------------------------------------------------------ state
     def _rows(self, flat: np.ndarray, width: int) -> np.ndarray:
@@ -237,6 +347,8 @@ class World:
         if _STATE_COLUMNS is not None:
             rows = rows[:, _STATE_COLUMNS]
         self.poses = rows[:, 0:3].copy()
+        if self.n_arenas > 1:
+            self.poses[:, :2] -= self.offsets  # each arena in its own frame
         self.velocities = rows[:, 3:6].copy()
 
     @property
@@ -261,11 +373,65 @@ class World:
             raise ValueError(f"external pose for {self.names[index]!r} must be 3 finite numbers")
         body = self.bodies[index]
         dphi = (pose[2] - body.angle + np.pi) % (2 * np.pi) - np.pi
+        ox, oy = self.offsets[index]
         body.velocity = (
-            (pose[0] - body.position.x) / self.control_dt,
-            (pose[1] - body.position.y) / self.control_dt,
+            (pose[0] + ox - body.position.x) / self.control_dt,
+            (pose[1] + oy - body.position.y) / self.control_dt,
         )
         body.angular_velocity = dphi / self.control_dt
+
+    @staticmethod
+    def _place_body(body: pymunk.Body, pose: np.ndarray) -> None:
+        body.position = (float(pose[0]), float(pose[1]))
+        body.angle = float(pose[2])
+        body.velocity = (0.0, 0.0)
+        body.angular_velocity = 0.0
+        body.force = (0.0, 0.0)
+        body.torque = 0.0
+
+    def reset_arena(self, a: int, scenario: Scenario | None = None) -> None:
+        """Restart arena ``a`` in place: robots back at their start poses, at rest.
+
+        With ``scenario`` (same robots and timing) the arena takes its layout and
+        start poses. The arena's bodies are taken out of the Space and put back,
+        so no contact of the last episode survives into the next.
+        """
+        if scenario is not None:
+            old = self.scenarios[a]
+            if len(scenario.robots) != len(old.robots):
+                raise ValueError(f"arena {a} has {len(old.robots)} robots, the new scenario "
+                                 f"{len(scenario.robots)}")
+            if (scenario.timing.control_dt, scenario.timing.substeps) != (
+                    old.timing.control_dt, old.timing.substeps):
+                raise ValueError("the new scenario's timing differs from the world's")
+            x0, x1, y0, y1 = scenario.arena.bounds()
+            if max(x1 - x0, y1 - y0) + 2 * WALL_THICKNESS + ARENA_GAP > self.cell + 1e-9:
+                raise ValueError(f"the new arena {scenario.arena.bounds()} does not fit the "
+                                 f"world's {self.cell} m grid cell")
+            if (scenario.arena, scenario.obstacles) != (old.arena, old.obstacles):
+                self.space.remove(*self._static_shapes[a])
+                self._static_shapes[a] = []
+                self._add_statics(a, scenario)
+            scenarios = list(self.scenarios)
+            scenarios[a] = scenario
+            self.scenarios = tuple(scenarios)
+            self.scenario = self.scenarios[0]
+        rows = range(self.arena_first[a], self.arena_first[a + 1])
+        for i in rows:
+            body = self.bodies[i]
+            shapes = list(body.shapes)
+            self.space.remove(body, *shapes)
+            self._place_body(body, self._spec_pose(i) + np.r_[self.offsets[i], 0.0])
+            self.space.add(body, *shapes)
+        sl = slice(self.arena_first[a], self.arena_first[a + 1])
+        for name in ("touching", "static_events", "robot_events", "touched"):
+            getattr(self.contacts, name)[sl] = 0
+        state = self.drive_state
+        for name in ("wheel_speed", "integrator", "current", "voltage", "slipping",
+                     "slip_direction", "energy", "power"):
+            getattr(state, name)[sl] = 0
+        self._index_rows()
+        self._read_state()
 
     def _read_motion(self) -> np.ndarray:
         """(N, 4) [phi, vx, vy, omega] of every robot, one batch read."""
@@ -289,6 +455,13 @@ class World:
         self._force_buffer.set_float_buf(forces.ravel())
         pmb.set_space_bodies(self.space, _FORCE_FIELDS, self._force_buffer)
         self.space.step(self.dt)
+        buf = self._arbiter_buffer
+        buf.clear()
+        pmb.get_space_arbiters(self.space, _ARBITER_FIELDS, buf)
+        c = self.contacts
+        count_contacts(np.frombuffer(buf.int_buf(), dtype=np.uintp), _ARBITER_COLUMNS,
+                       self._sorted_ids, self._robot_of_sorted, c.static_events,
+                       c.robot_events, c.touching, c.touched)
 
     def _substeps_numpy(self, setpoints: np.ndarray | None, held_voltage: np.ndarray | None,
                         mask: np.ndarray) -> None:

@@ -8,6 +8,7 @@ import pytest
 
 from swarmsearch_env import sensors
 from swarmsearch_env.sensors import (
+    ArenaGeometry,
     IRSensors,
     IRSpec,
     StaticGeometry,
@@ -330,6 +331,247 @@ def test_irsensors_rebuilds_buffers_for_new_geometry() -> None:
     # an extra (non-robot) circle in front
     c2, r2 = np.array([[0.0, 0.0], [0.5, 0.0]]), np.array([R_BODY, 0.1])
     assert ir.read(pose, empty, c2, r2)[0, 0] == pytest.approx(0.5 - 0.1 - R_BODY, abs=1e-12)
+
+
+# ----------------------------------------------------------------------------- many arenas
+
+ARENA_BOUNDS = (0.0, 3.0, 0.0, 3.0)
+needs_numba = pytest.mark.skipif(sensors._ir_arenas_kernel is None, reason="numba not installed")
+
+
+def _random_boxes(rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """n rotated boxes inside the 3 m x 3 m arena."""
+    boxes = []
+    for _ in range(n):
+        c = rng.uniform(0.5, 2.5, 2)
+        hx, hy = rng.uniform(0.08, 0.35, 2)
+        a = rng.uniform(0.0, np.pi)
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        boxes.append(c + corners @ rot.T)
+    return boxes
+
+
+def _arena_scene(
+    rng: np.random.Generator, sizes: list[int]
+) -> tuple[list[StaticGeometry], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A different layout per arena; robots (local frame) crowded together and near the walls."""
+    geoms = [StaticGeometry.from_polygons(_random_boxes(rng, int(rng.integers(0, 5))),
+                                          ARENA_BOUNDS) for _ in sizes]
+    first = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    m = int(first[-1])
+    # half of the robots in a 1.2 m square (close to each other), half along the walls
+    xy = rng.uniform(0.9, 2.1, (m, 2))
+    near_wall = rng.random(m) < 0.5
+    xy[near_wall] = rng.uniform(0.15, 0.45, (int(near_wall.sum()), 2))
+    flip = rng.random((m, 2)) < 0.5
+    xy[near_wall & flip[:, 0], 0] = 3.0 - xy[near_wall & flip[:, 0], 0]
+    xy[near_wall & flip[:, 1], 1] = 3.0 - xy[near_wall & flip[:, 1], 1]
+    poses = np.column_stack([xy, rng.uniform(-np.pi, np.pi, m)])
+    radii = rng.uniform(0.12, 0.2, m)
+    mount = radii * rng.uniform(0.9, 1.0, m)
+    return geoms, first, poses, radii, mount
+
+
+def _per_arena_reference(geoms: list[StaticGeometry], first: np.ndarray, poses: np.ndarray,
+                         radii: np.ndarray, mount: np.ndarray, spec: IRSpec | None = None,
+                         rng: np.random.Generator | None = None) -> np.ndarray:
+    """One IRSensors.read per arena, that arena's robots as the circles."""
+    out = []
+    for a, g in enumerate(geoms):
+        lo, hi = first[a], first[a + 1]
+        if hi > lo:
+            ir = IRSensors(spec or IRSpec(), hi - lo, mount_radius=mount[lo:hi])
+            out.append(ir.read(poses[lo:hi], g, poses[lo:hi, :2], radii[lo:hi], rng))
+    return np.concatenate(out)
+
+
+@needs_numba
+def test_read_arenas_equals_per_arena_read() -> None:
+    rng = np.random.default_rng(21)
+    sizes = [8, 8, 1, 0, 12, 5, 8]  # unequal, one robot alone, one empty arena
+    geoms, first, poses, radii, mount = _arena_scene(rng, sizes)
+    assert len({g.n_segments for g in geoms}) > 1  # the layouts differ
+    spec = IRSpec()
+    ir = IRSensors(spec, poses.shape[0], mount_radius=mount)
+    got = ir.read_arenas(poses, first, ArenaGeometry.from_geometries(geoms), radii)
+    expected = _per_arena_reference(geoms, first, poses, radii, mount)
+    assert got.shape == (poses.shape[0], spec.n_sensors)
+    # busy enough to test something: many hits, some at min_range, some in between
+    assert np.mean(got < spec.max_range) > 0.3
+    assert np.any(got == spec.min_range)
+    assert np.mean((got > spec.min_range) & (got < spec.max_range)) > 0.15
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+    # unclipped (min_range 0): hits at 0 from starts inside another robot, and near-zero hits
+    spec0 = IRSpec(min_range=0.0)
+    ir0 = IRSensors(spec0, poses.shape[0], mount_radius=mount)
+    got0 = ir0.read_arenas(poses, first, ArenaGeometry.from_geometries(geoms), radii)
+    assert np.any(got0 == 0.0) and np.any((got0 > 0.0) & (got0 < 0.04))
+    np.testing.assert_allclose(
+        got0, _per_arena_reference(geoms, first, poses, radii, mount, spec0), rtol=0, atol=1e-9)
+    # several seeds and layouts
+    for seed in range(5):
+        geoms, first, poses, radii, mount = _arena_scene(np.random.default_rng(seed), [8] * 4)
+        ir = IRSensors(spec, poses.shape[0], mount_radius=mount)
+        got = ir.read_arenas(poses, first, ArenaGeometry.from_geometries(geoms), radii)
+        expected = _per_arena_reference(geoms, first, poses, radii, mount)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+
+
+def test_read_arenas_ignores_robots_of_other_arenas() -> None:
+    g = StaticGeometry.from_polygons([], ARENA_BOUNDS)
+    poses0 = np.array([[1.0, 1.5, 0.0], [2.2, 2.2, 1.0]])
+    gap = 0.1
+    intruder = [1.0 + 2 * R_BODY + gap, 1.5, np.pi]  # right in front of robot 0's sensor 1
+    poses = np.vstack([poses0, poses0, [intruder]])
+    first = np.array([0, 2, 5])
+    geometry = ArenaGeometry.from_geometries([g, g])
+    ir = IRSensors(IRSpec(), 5)
+    got = ir.read_arenas(poses, first, geometry, np.full(5, R_BODY))
+    alone = _read(poses0, g)
+    # arena 0 does not see arena 1's extra robot at the same local coordinates
+    np.testing.assert_array_equal(got[:2], alone)
+    assert got[0, 0] == 0.30
+    # arena 1 does: robot 0 sees it at the gap, and it sees robot 0
+    assert got[2, 0] == pytest.approx(gap, abs=1e-12)
+    assert got[4, 0] == pytest.approx(gap, abs=1e-12)
+    np.testing.assert_array_equal(got[2, 1:], alone[0, 1:])
+    np.testing.assert_array_equal(got[:2], ir._read_arenas_numpy(poses, first, geometry,
+                                                                 np.full(5, R_BODY))[:2])
+
+
+def test_arena_geometry_from_geometries_pads_and_checks() -> None:
+    walls = StaticGeometry.from_polygons([], ARENA_BOUNDS)
+    box = StaticGeometry.from_polygons(_random_boxes(np.random.default_rng(0), 2), ARENA_BOUNDS)
+    geometry = ArenaGeometry.from_geometries([walls, box])
+    assert geometry.segments.shape == (2, 12, 4)
+    assert geometry.segments.dtype == np.float64 and geometry.segments.flags.c_contiguous
+    np.testing.assert_array_equal(geometry.count, [4, 12])
+    assert geometry.count.dtype == np.int64
+    np.testing.assert_array_equal(geometry.segments[1, :, :2], box.seg_a)
+    np.testing.assert_array_equal(geometry.segments[1, :, 2:], box.seg_b)
+    np.testing.assert_array_equal(geometry.segments[0, 4:], 0.0)
+    assert geometry.geometries == [walls, box]
+    # built from arrays alone, the per-arena geometries are derived
+    again = ArenaGeometry(geometry.segments, geometry.count)
+    np.testing.assert_array_equal(again.geometries[1].seg_b, box.seg_b)
+    assert again.geometries[0].n_segments == 4
+    with pytest.raises(ValueError, match="count"):
+        ArenaGeometry(geometry.segments, np.array([4, 13]))
+    with pytest.raises(ValueError, match="segments"):
+        ArenaGeometry(np.zeros((2, 3)), np.array([0, 0]))
+
+
+def test_set_arena_replaces_layout_and_grows() -> None:
+    walls = StaticGeometry.from_polygons([], ARENA_BOUNDS)
+    geometry = ArenaGeometry.from_geometries([walls, walls])
+    poses = np.array([[1.0, 1.5, 0.0], [1.0, 1.5, 0.0]])  # one robot per arena, same pose
+    first = np.array([0, 1, 2])
+    radii = np.full(2, R_BODY)
+    ir = IRSensors(IRSpec(), 2)
+    assert np.all(ir.read_arenas(poses, first, geometry, radii) == 0.30)
+    # a 40-gon (40 segments, more than S_max = 4) 0.12 m in front of arena 1's robot
+    ang = np.linspace(0.0, 2 * np.pi, 40, endpoint=False)
+    centre, r_poly = np.array([1.0 + R_BODY + 0.12 + 0.3, 1.5]), 0.3
+    poly = centre + r_poly * np.column_stack([np.cos(ang), np.sin(ang)])  # vertex at angle pi
+    new = StaticGeometry.from_polygons([poly], ARENA_BOUNDS)
+    geometry.set_arena(1, new)
+    assert geometry.max_segments == 44 and geometry.segments.shape == (2, 44, 4)
+    np.testing.assert_array_equal(geometry.count, [4, 44])
+    assert geometry.geometries[1] is new
+    got = ir.read_arenas(poses, first, geometry, radii)
+    assert np.all(got[0] == 0.30)  # arena 0 unchanged
+    assert got[1, 0] == pytest.approx(0.12, abs=1e-12)
+    assert np.sum(got[1] < 0.30) >= 1
+    np.testing.assert_allclose(got[1:], _read(poses[1:], new), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got, ir._read_arenas_numpy(poses, first, geometry, radii),
+                               rtol=0, atol=1e-12)
+    # back to the walls: the 40 extra rows are no longer seen
+    geometry.set_arena(1, walls)
+    np.testing.assert_array_equal(geometry.count, [4, 4])
+    np.testing.assert_array_equal(geometry.segments[1, 4:], 0.0)
+    assert np.all(ir.read_arenas(poses, first, geometry, radii) == 0.30)
+    # a layout into arena 0, fitting in S_max: no reallocation
+    seg = geometry.segments
+    geometry.set_arena(0, new)
+    assert geometry.segments is seg
+    assert ir.read_arenas(poses, first, geometry, radii)[0, 0] == pytest.approx(0.12, abs=1e-12)
+    with pytest.raises(IndexError):
+        geometry.set_arena(2, walls)
+
+
+def test_read_arenas_noise_reproducible_and_within_range() -> None:
+    geoms, first, poses, radii, mount = _arena_scene(np.random.default_rng(8), [8, 8, 8])
+    geometry = ArenaGeometry.from_geometries(geoms)
+    noisy = IRSensors(IRSpec(noise_std_volts=0.1), poses.shape[0], mount_radius=mount)
+    clean_ir = IRSensors(IRSpec(), poses.shape[0], mount_radius=mount)
+    clean = clean_ir.read_arenas(poses, first, geometry, radii)
+    a = noisy.read_arenas(poses, first, geometry, radii, np.random.default_rng(42))
+    b = noisy.read_arenas(poses, first, geometry, radii, np.random.default_rng(42))
+    c = noisy.read_arenas(poses, first, geometry, radii, np.random.default_rng(43))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.mean(a != clean) > 0.5
+    for r in (a, c):
+        assert np.all((r >= 0.04) & (r <= 0.30))
+    # the noise is that of one read per arena in arena order with the same rng
+    ref = _per_arena_reference(geoms, first, poses, radii, mount, IRSpec(noise_std_volts=0.1),
+                               np.random.default_rng(42))
+    np.testing.assert_allclose(a, ref, rtol=0, atol=1e-9)
+    # noise_std 0 with an rng, or noise without an rng: the clean reading, rng untouched
+    g = np.random.default_rng(1)
+    np.testing.assert_array_equal(clean_ir.read_arenas(poses, first, geometry, radii, g), clean)
+    np.testing.assert_array_equal(noisy.read_arenas(poses, first, geometry, radii), clean)
+    assert g.random() == np.random.default_rng(1).random()
+
+
+@needs_numba
+def test_numpy_fallback_equals_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
+    geoms, first, poses, radii, mount = _arena_scene(np.random.default_rng(4), [8, 3, 8, 6])
+    geometry = ArenaGeometry.from_geometries(geoms)
+    spec = IRSpec(noise_std_volts=0.05)
+    ir = IRSensors(spec, poses.shape[0], mount_radius=mount)
+    compiled = ir.read_arenas(poses, first, geometry, radii)
+    compiled_noisy = ir.read_arenas(poses, first, geometry, radii, np.random.default_rng(3))
+    fallback = ir._read_arenas_numpy(poses, first, geometry, radii)
+    assert np.mean(compiled < 0.30) > 0.3
+    np.testing.assert_allclose(fallback, compiled, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        ir._read_arenas_numpy(poses, first, geometry, radii, np.random.default_rng(3)),
+        compiled_noisy, rtol=0, atol=1e-9)
+
+    # read_arenas uses the kernel when numba is there ...
+    def no_fallback(*args: object, **kwargs: object) -> np.ndarray:
+        raise AssertionError("the numpy fallback ran")
+
+    monkeypatch.setattr(ir, "_read_arenas_numpy", no_fallback)
+    np.testing.assert_array_equal(ir.read_arenas(poses, first, geometry, radii), compiled)
+    monkeypatch.undo()
+    # ... and the fallback without it
+    monkeypatch.setattr(sensors, "_ir_arenas_kernel", None)
+    np.testing.assert_array_equal(ir.read_arenas(poses, first, geometry, radii), fallback)
+    np.testing.assert_allclose(
+        ir.read_arenas(poses, first, geometry, radii, np.random.default_rng(3)),
+        compiled_noisy, rtol=0, atol=1e-9)
+
+
+def test_read_arenas_rejects_bad_arguments() -> None:
+    g = StaticGeometry.from_polygons([], ARENA_BOUNDS)
+    geometry = ArenaGeometry.from_geometries([g, g])
+    ir = IRSensors(IRSpec(), 4)
+    poses = np.array([[0.5, 0.5, 0.0], [1.5, 1.5, 0.0], [0.5, 0.5, 0.0], [2.5, 2.5, 0.0]])
+    radii = np.full(4, R_BODY)
+    with pytest.raises(ValueError, match="poses"):
+        ir.read_arenas(poses[:3], np.array([0, 2, 3]), geometry, radii)
+    with pytest.raises(ValueError, match="arena_first must have shape"):
+        ir.read_arenas(poses, np.array([0, 4]), geometry, radii)
+    for bad in ([0, 2, 3], [1, 2, 4], [0, 3, 2]):
+        with pytest.raises(ValueError, match="ascend"):
+            ir.read_arenas(poses, np.array(bad), geometry, radii)
+    # int32 offsets, a float list of poses and a scalar radius are accepted
+    got = ir.read_arenas(poses.tolist(), np.array([0, 2, 4], dtype=np.int32), geometry, R_BODY)
+    np.testing.assert_array_equal(got, ir.read_arenas(poses, np.array([0, 2, 4]), geometry,
+                                                      radii))
 
 
 # ----------------------------------------------------------------------------- bumper

@@ -1,4 +1,8 @@
-"""The learning views of the env: SwarmVecEnv for SB3, the SuperSuit route, the Gymnasium env."""
+"""The learning views of the env: the SB3 VecEnvs, the SuperSuit route, the Gymnasium env.
+
+Behaviour every VecEnv must have is tested on both: the batched one (BatchedVecEnv,
+the default of make_vec_env) and SwarmVecEnv of one SwarmSearchEnv per arena.
+"""
 
 import dataclasses
 
@@ -10,6 +14,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 from swarmsearch_env import SwarmSearchEnv
 from swarmsearch_env.scenario import FaultSpec, ScenarioError, get_scenario
 from swarmsearch_env.vector import (
+    BatchedVecEnv,
     LayoutPool,
     SingleRobotEnv,
     SwarmVecEnv,
@@ -28,8 +33,13 @@ def zero_actions(venv) -> np.ndarray:
     return np.zeros((venv.num_envs, 3), dtype=np.float32)
 
 
-def test_step_and_reset_shapes_and_dtypes() -> None:
-    venv = make_vec_env("paper-arena", 2, seed=0, max_time=5.0)
+BOTH = pytest.mark.parametrize("batched", [True, False], ids=["batched", "per-arena"])
+
+
+@BOTH
+def test_step_and_reset_shapes_and_dtypes(batched: bool) -> None:
+    venv = make_vec_env("paper-arena", 2, seed=0, max_time=5.0, batched=batched)
+    assert isinstance(venv, BatchedVecEnv if batched else SwarmVecEnv)
     assert venv.num_envs == 16 and venv.n_robots == 8
     assert venv.observation_space.shape == (45,)
     assert venv.action_space == gymnasium.spaces.Box(-1.0, 1.0, (3,), np.float32)
@@ -45,8 +55,10 @@ def test_step_and_reset_shapes_and_dtypes() -> None:
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards))
 
 
-def test_truncation_carries_terminal_observation_and_monitor_stats() -> None:
-    venv = VecMonitor(make_vec_env("open-arena", 2, seed=0, n_robots=3, max_time=2.0))
+@BOTH
+def test_truncation_carries_terminal_observation_and_monitor_stats(batched: bool) -> None:
+    venv = VecMonitor(make_vec_env("open-arena", 2, seed=0, n_robots=3, max_time=2.0,
+                                   batched=batched))
     venv.reset()
     for step in range(1, 21):
         obs, rewards, dones, infos = venv.step(zero_actions(venv))
@@ -62,9 +74,10 @@ def test_truncation_carries_terminal_observation_and_monitor_stats() -> None:
         assert info["metrics"]["success"] is False
 
 
-def test_target_found_is_a_termination_not_a_truncation() -> None:
+@BOTH
+def test_target_found_is_a_termination_not_a_truncation(batched: bool) -> None:
     scenario = dataclasses.replace(get_scenario("open-arena"), target_radius=5.0)
-    venv = make_vec_env(scenario, 1, seed=0, n_robots=2, max_time=5.0)
+    venv = make_vec_env(scenario, 1, seed=0, n_robots=2, max_time=5.0, batched=batched)
     venv.reset()
     _, rewards, dones, infos = venv.step(zero_actions(venv))
     assert dones.all()
@@ -72,11 +85,15 @@ def test_target_found_is_a_termination_not_a_truncation() -> None:
     assert np.all(rewards > 5.0)  # the found bonus
 
 
-@pytest.mark.parametrize("dead_agents", ["keep", "remove"])
+@pytest.mark.parametrize("dead_agents", ["keep", "remove", "batched"])
 def test_dropped_out_robot_is_masked_not_a_crash(dead_agents: str) -> None:
-    envs = [SwarmSearchEnv(dropout_scenario(), n_robots=3, max_time=2.0,
-                           dead_agents=dead_agents) for _ in range(2)]
-    venv = VecMonitor(SwarmVecEnv(envs))
+    if dead_agents == "batched":
+        venv = VecMonitor(make_vec_env(dropout_scenario(), 2, n_robots=3, max_time=2.0))
+        assert isinstance(venv.unwrapped, BatchedVecEnv)
+    else:
+        envs = [SwarmSearchEnv(dropout_scenario(), n_robots=3, max_time=2.0,
+                               dead_agents=dead_agents) for _ in range(2)]
+        venv = VecMonitor(SwarmVecEnv(envs))
     venv.seed(3)
     venv.reset()
     rng = np.random.default_rng(0)
@@ -97,10 +114,11 @@ def test_dropped_out_robot_is_masked_not_a_crash(dead_agents: str) -> None:
     assert venv.unwrapped.active.all(), "reset arenas bring every robot back"
 
 
-def test_seeding_reproduces_and_differs() -> None:
+@BOTH
+def test_seeding_reproduces_and_differs(batched: bool) -> None:
     def rollout(seed: int) -> np.ndarray:
         venv = make_vec_env("open-arena", 2, seed=seed, n_robots=2, max_time=1.0,
-                            randomize_layout=True)
+                            randomize_layout=True, batched=batched)
         frames = [venv.reset()]
         for _ in range(12):  # past one auto-reset
             frames.append(venv.step(np.full((4, 3), 0.5, np.float32))[0])
@@ -114,7 +132,7 @@ def test_seeding_reproduces_and_differs() -> None:
 
 def test_layout_pool_serves_and_renews_random_layouts() -> None:
     venv = make_vec_env("random", 2, seed=0, n_robots=2, max_time=0.3, randomize_layout=True,
-                        layout_pool=3)
+                        layout_pool=3, batched=False)
     pool = venv.layout_pool
     assert isinstance(pool, LayoutPool) and not any(e.randomize_layout for e in venv.envs)
     pool.refresh = 1.0  # every draw builds a new layout
@@ -129,7 +147,8 @@ def test_layout_pool_serves_and_renews_random_layouts() -> None:
 
 
 def test_a_random_layout_that_cannot_be_built_is_skipped(monkeypatch) -> None:
-    venv = make_vec_env("random", 1, seed=5, n_robots=2, max_time=0.5, randomize_layout=True)
+    venv = make_vec_env("random", 1, seed=5, n_robots=2, max_time=0.5, randomize_layout=True,
+                        batched=False)
     env, original, calls = venv.envs[0], venv.envs[0].reset, []
 
     def flaky_reset(seed=None, options=None):
@@ -144,7 +163,7 @@ def test_a_random_layout_that_cannot_be_built_is_skipped(monkeypatch) -> None:
 
 
 def test_attribute_and_method_access_follows_arenas() -> None:
-    venv = make_vec_env("open-arena", 2, n_robots=2, max_time=1.0)
+    venv = make_vec_env("open-arena", 2, n_robots=2, max_time=1.0, batched=False)
     venv.reset()
     assert venv.get_attr("n_robots") == [2, 2, 2, 2]
     assert venv.get_attr("render_mode", indices=[3]) == [None]

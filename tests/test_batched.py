@@ -1,0 +1,174 @@
+"""The batched env: many arenas in one pymunk Space, stepped as one, the same env as one arena."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from swarmsearch_env import SwarmSearchEnv
+from swarmsearch_env.batched import BatchedSwarmSearch
+from swarmsearch_env.scenario import CommsSpec, FaultSpec, get_scenario
+from swarmsearch_env.vector import make_vec_env
+from swarmsearch_env.world import World
+
+
+def single_step(env: SwarmSearchEnv, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    obs, rew, *_ = env.step({a: commands[i] for i, a in enumerate(env.possible_agents)})
+    zero = np.zeros(env.obs_size, np.float32)
+    return (np.stack([obs.get(a, zero) for a in env.possible_agents]),
+            np.array([rew.get(a, 0.0) for a in env.possible_agents]))
+
+
+def neighbour_free(env: SwarmSearchEnv) -> np.ndarray:
+    """Observation columns other than the neighbour block (whose order may tie-break apart)."""
+    keep = np.ones(env.obs_size, bool)
+    keep[env.layout["neighbours"]] = False
+    return keep
+
+
+SCENARIOS = {
+    "paper-arena": get_scenario("paper-arena"),
+    "neighbourhood-comms": dataclasses.replace(
+        get_scenario("paper-arena"), comms=CommsSpec(mode="neighbourhood", comm_range=1.0)),
+    "dropout-and-actuator": dataclasses.replace(get_scenario("paper-interaction-4"), faults=(
+        FaultSpec(kind="dropout", robot="robot_2", time=3.0),
+        FaultSpec(kind="actuator", robot="robot_1", time=1.0, params={"wheel": 2, "factor": 0.0}),
+    )),
+}
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_each_arena_is_the_single_env(name: str) -> None:
+    """Arena 0 is bit for bit the single env; arena 2 (offset in the Space) agrees to 1e-6.
+
+    Each arena gets its own random commands, so the arenas also show they do not interact;
+    random commands at full speed drive the robots into walls, boxes and each other.
+    """
+    scenario = SCENARIOS[name]
+    options = dict(dead_agents="keep", max_time=15.0)
+    singles = [SwarmSearchEnv(scenario, **options) for _ in range(2)]
+    batch = BatchedSwarmSearch(SwarmSearchEnv(scenario, **options), 3)
+    obs_b = batch.reset(seed=0)
+    keep = neighbour_free(singles[0])
+    for arena, env in zip((0, 2), singles, strict=True):
+        obs, _ = env.reset(seed=0)
+        np.testing.assert_array_equal(obs_b[arena][:, keep],
+                                      np.stack([obs[a] for a in env.possible_agents])[:, keep])
+    rng = np.random.default_rng(1)
+    high = singles[0]._high
+    contacts = 0
+    for _ in range(100):
+        commands = rng.uniform(-1.0, 1.0, (3, batch.n_robots, 3)) * high
+        obs_b, rew_b, done, _ = batch.step(commands)
+        obs0, rew0 = single_step(singles[0], commands[0])
+        obs2, rew2 = single_step(singles[1], commands[2])
+        np.testing.assert_array_equal(obs_b[0], obs0)
+        np.testing.assert_array_equal(rew_b[0], rew0.astype(np.float32))
+        np.testing.assert_allclose(obs_b[2][:, keep], obs2[:, keep], atol=1e-6)
+        np.testing.assert_allclose(rew_b[2], rew2, atol=1e-6)
+        contacts = singles[0].world.contacts.static_events.sum()
+        assert not done.any()
+    assert contacts > 5, "the run should have hit something"
+    assert batch.episode_metrics(0)["collisions_total"] == singles[0].episode_metrics()[
+        "collisions_total"]
+    if name == "dropout-and-actuator":
+        assert batch.episode_metrics(0)["failed"] == ["robot_2"]
+        assert not batch.alive[:, 1].any() and np.all(obs_b[:, 1] == 0.0)
+
+
+def test_a_restarted_arena_starts_like_a_fresh_env_and_leaves_the_others() -> None:
+    env = SwarmSearchEnv("paper-arena", dead_agents="keep")
+    batch = BatchedSwarmSearch(SwarmSearchEnv("paper-arena", dead_agents="keep"), 2)
+    first = batch.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        batch.step(rng.uniform(-1, 1, (2, 8, 3)) * env._high)
+    poses_arena0 = batch.world.poses[:8].copy()
+    energy_arena0 = batch.world.drive_state.energy[:8].copy()
+    fresh = batch.reset_arenas(np.array([False, True]))
+    np.testing.assert_allclose(fresh[1], first[1], atol=1e-12)
+    np.testing.assert_array_equal(batch.world.poses[:8], poses_arena0)
+    np.testing.assert_array_equal(batch.world.drive_state.energy[:8], energy_arena0)
+    assert np.all(batch.world.drive_state.energy[8:] == 0.0)
+    assert batch.steps.tolist() == [30, 0]
+    assert batch.world.contacts.static_events[8:].sum() == 0
+
+
+def test_same_seed_same_run_through_auto_resets() -> None:
+    def run(seed: int) -> np.ndarray:
+        venv = make_vec_env("paper-interaction-4", 3, seed=seed, max_time=2.0, ir_noise_volts=0.02,
+                            localisation_noise=0.01)
+        rng = np.random.default_rng(5)
+        frames = [venv.reset()]
+        for _ in range(45):  # two auto-resets of every arena
+            frames.append(venv.step(rng.uniform(-1, 1, (venv.num_envs, 3)).astype(np.float32))[0])
+        return np.stack(frames)
+
+    a, b, c = run(3), run(3), run(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_bad_commands_raise_and_leave_the_physics_alone() -> None:
+    batch = BatchedSwarmSearch(SwarmSearchEnv("paper-arena", dead_agents="keep"), 2)
+    batch.reset(seed=0)
+    poses = batch.world.poses.copy()
+    commands = np.zeros((2, 8, 3))
+    commands[1, 3, 0] = np.nan
+    with pytest.raises(ValueError, match=r"\(1, 'robot_4'\)"):
+        batch.step(commands)
+    with pytest.raises(ValueError, match="shape"):
+        batch.step(np.zeros((8, 3)))
+    np.testing.assert_array_equal(batch.world.poses, poses)
+    obs, *_ = batch.step(np.full((2, 8, 3), 5.0))  # clipped to the action space, not an error
+    assert np.all(np.isfinite(obs))
+    assert np.abs(batch.world.velocities[:, :2]).max() <= 1.0 + 1e-6
+
+
+def test_real_robots_are_refused() -> None:
+    real = {"robot_1": "http://127.0.0.1:9"}  # never contacted: nothing is reset
+    template = SwarmSearchEnv("paper-arena", dead_agents="keep", real_robots=real)
+    with pytest.raises(ValueError, match="simulates only"):
+        BatchedSwarmSearch(template, 2)
+    venv = make_vec_env("paper-arena", 2, real_robots=real)  # one env per arena instead
+    assert type(venv).__name__ == "SwarmVecEnv"
+    with pytest.raises(ValueError, match="batched=True needs"):
+        make_vec_env("paper-arena", 2, real_robots=real, batched=True)
+
+
+def test_layouts_change_per_arena_and_the_sensors_see_the_new_boxes() -> None:
+    venv = make_vec_env("random", 3, seed=0, n_robots=3, max_time=0.3, randomize_layout=True,
+                        layout_pool=4)
+    batch = venv.batch
+    venv.reset()
+    venv.layout_pool.refresh = 1.0  # every draw builds a new layout
+    names = [s.name for s in batch.scenarios]
+    for _ in range(3):  # auto-reset at 0.3 s
+        venv.step(np.zeros((9, 3), np.float32))
+    assert all(new != old for new, old in zip((s.name for s in batch.scenarios), names,
+                                              strict=True))
+    for a, scenario in enumerate(batch.scenarios):
+        env = SwarmSearchEnv(scenario, dead_agents="keep")
+        obs, _ = env.reset(seed=0)
+        ir = env.layout["ir"]  # the reading at the restart, on the arena's new layout
+        np.testing.assert_allclose(batch.last_ir[a],
+                                   np.stack([obs[x] for x in env.possible_agents])[:, ir],
+                                   atol=1e-6)
+
+
+def test_world_arenas_do_not_touch_and_reset_in_place() -> None:
+    s = get_scenario("paper-arena")
+    world = World([s, s])
+    x0 = world.poses.copy()
+    commands = np.zeros((16, 3))
+    commands[:8, 0] = 1.0  # arena 0 drives into its +x wall
+    for _ in range(60):
+        world.step(commands)
+    assert np.all(world.poses[:8, 0] <= s.arena.bounds()[1])
+    np.testing.assert_allclose(world.poses[8:], x0[8:], atol=1e-9)  # arena 1 untouched
+    assert world.contacts.static_events[:8].sum() > 0
+    assert world.contacts.static_events[8:].sum() == 0
+    world.reset_arena(0)
+    np.testing.assert_array_equal(world.poses, x0)
+    assert world.contacts.static_events.sum() == 0 and not world.bumper.any()
+    assert np.all(world.drive_state.wheel_speed == 0.0)
