@@ -2,9 +2,10 @@
 
     PYTHONPATH=. python benchmarks/vec_throughput.py [--arenas 64] [--robots 8] [--profile]
 
-SwarmVecEnv: ``--arenas`` paper-arena arenas of ``--robots`` robots in one
-process. VMAS: its ``navigation`` scenario with as many agents and envs, on
-CPU with one torch thread, measured in the same run. Actions are drawn before
+BatchedVecEnv (what ``make_vec_env`` gives, all arenas in one batched env) and
+SwarmVecEnv (one SwarmSearchEnv per arena): ``--arenas`` paper-arena arenas of
+``--robots`` robots in one process. VMAS: its ``navigation`` scenario with as
+many agents and envs, on CPU with one torch thread, measured in the same run. Actions are drawn before
 the clock starts, so both figures are of stepping alone. ``--profile`` prints
 where SwarmVecEnv's time goes (cProfile, by own time).
 """
@@ -22,11 +23,11 @@ import numpy as np
 import torch
 
 
-def swarm_rate(arenas: int, robots: int, steps: int, repeats: int) -> float:
-    """Agent-steps per second of SwarmVecEnv with random actions (median of repeats)."""
+def swarm_rate(arenas: int, robots: int, steps: int, repeats: int, batched: bool = True) -> float:
+    """Agent-steps per second of our VecEnv with random actions (median of repeats)."""
     from swarmsearch_env.vector import make_vec_env
 
-    venv = make_vec_env("paper-arena", arenas, seed=0, n_robots=robots)
+    venv = make_vec_env("paper-arena", arenas, seed=0, n_robots=robots, batched=batched)
     venv.reset()
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (steps, venv.num_envs, 3)).astype(np.float32)
@@ -104,19 +105,23 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    ours = swarm_rate(args.arenas, args.robots, args.steps, args.repeats)
+    ours = swarm_rate(args.arenas, args.robots, 4 * args.steps, args.repeats)
+    per_arena = swarm_rate(args.arenas, args.robots, args.steps, args.repeats, batched=False)
     theirs = vmas_rate(args.arenas, args.robots, args.vmas_steps, args.repeats)
     bare = single_env_step_ms(args.robots, 500)
     result = {
         "arenas": args.arenas, "robots": args.robots,
-        "swarm_vec_env_agent_steps_per_s": round(ours),
+        "batched_vec_env_agent_steps_per_s": round(ours),
+        "swarm_vec_env_agent_steps_per_s": round(per_arena),
         "vmas_navigation_agent_steps_per_s": round(theirs),
         "ratio": round(ours / theirs, 3),
         "target_ratio": 2.0,
         "bare_env_ms_per_step": round(bare, 3),
         "bare_env_agent_steps_per_s": round(args.robots * 1e3 / bare),
     }
-    print(f"SwarmVecEnv  {args.arenas} arenas x {args.robots} robots: {ours:10.0f} agent-steps/s")
+    print(f"BatchedVecEnv {args.arenas} arenas x {args.robots} robots: {ours:10.0f} agent-steps/s")
+    print(f"SwarmVecEnv   {args.arenas} arenas x {args.robots} robots: {per_arena:10.0f} "
+          "agent-steps/s (one env per arena)")
     print(f"VMAS navigation {args.arenas} envs x {args.robots} agents:  {theirs:10.0f} "
           "agent-steps/s (CPU, 1 thread)")
     print(f"ratio {ours / theirs:.2f} (target 2.0); one bare env: {bare:.3f} ms per step "

@@ -85,7 +85,7 @@ from .faults import FaultInjector
 from .fields import make_field
 from .robotino import RobotinoParams, make_params
 from .scenario import Scenario, get_scenario, random_layout
-from .sensors import IRSensors, IRSpec, StaticGeometry
+from .sensors import ArenaGeometry, IRSensors, IRSpec, StaticGeometry
 from .world import World
 
 ENV_NAME = "swarmsearch_v0"
@@ -364,6 +364,7 @@ class SwarmSearchEnv(ParallelEnv):
         self.field = make_field(s.field.kind, s.field.target, s.field.params)
         polygons = [np.asarray(o.vertices()) for o in s.obstacles]
         self.geometry = StaticGeometry.from_polygons(polygons, s.arena.bounds())
+        self._arena_geometry = ArenaGeometry.from_geometries([self.geometry])
         self.ir = IRSensors(self.ir_spec, self.n_robots,
                             mount_radius=self.world.body_radius)
         self.comms = Comms(s.comms, self.n_robots)
@@ -603,8 +604,10 @@ class SwarmSearchEnv(ParallelEnv):
     def read_ir(self) -> np.ndarray:
         """IR distances (N, 9) of every robot, faults applied."""
         world = self.world
-        ir = self.ir.read(world.poses, self.geometry, world.poses[:, :2], world.body_radius,
-                          self._rng if self.ir_spec.noise_std_volts > 0 else None)
+        # the batched env's compiled cast, for one arena (IRSensors.read is its reference)
+        ir = self.ir.read_arenas(world.poses, world.arena_first, self._arena_geometry,
+                                 world.body_radius,
+                                 self._rng if self.ir_spec.noise_std_volts > 0 else None)
         if self.proxies:
             # virtual sensing: a real robot sees its real surroundings and the simulated rays
             for i, proxy in self.proxies.items():
