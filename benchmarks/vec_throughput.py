@@ -5,9 +5,10 @@
 BatchedVecEnv (what ``make_vec_env`` gives, all arenas in one batched env) and
 SwarmVecEnv (one SwarmSearchEnv per arena): ``--arenas`` paper-arena arenas of
 ``--robots`` robots in one process. VMAS: its ``navigation`` scenario with as
-many agents and envs, on CPU with one torch thread, measured in the same run. Actions are drawn before
-the clock starts, so both figures are of stepping alone. ``--profile`` prints
-where SwarmVecEnv's time goes (cProfile, by own time).
+many agents and envs, on CPU with one torch thread, measured in the same run.
+Actions are drawn before the clock starts, so the figures are of stepping
+alone. ``--profile`` prints where BatchedVecEnv's time goes (cProfile, by own
+time).
 """
 
 from __future__ import annotations

@@ -621,11 +621,7 @@ class IRSensors:
         batch.fill_products()
         batch.set_circles(centers, radii)
         dist = batch.cast(self.spec.max_range).reshape(n, k)
-        if rng is not None and self.spec.noise_std_volts > 0.0:
-            volts = distance_to_volts(dist, self.spec)
-            volts += rng.normal(0.0, self.spec.noise_std_volts, size=volts.shape)
-            return volts_to_distance(volts, self.spec)
-        return np.maximum(dist, self.spec.min_range, out=dist)
+        return self._finish_reading(dist, rng)
 
     def read_arenas(
         self,
@@ -679,7 +675,7 @@ class IRSensors:
         return poses, first, radii
 
     def _finish_reading(self, dist: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-        """Noise and clipping of raw distances (min(hit, max_range)), exactly as in ``read``."""
+        """Noise and clipping of raw distances min(hit, max_range), for ``read`` and the rest."""
         if rng is not None and self.spec.noise_std_volts > 0.0:
             volts = distance_to_volts(dist, self.spec)
             volts += rng.normal(0.0, self.spec.noise_std_volts, size=volts.shape)

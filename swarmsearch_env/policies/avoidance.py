@@ -22,6 +22,29 @@ and the robot passes). When the projection leaves little progress (a box or a
 robot right in the way: a local minimum), the robot follows the obstacle
 boundary on a consistent side until the way is free. Vectorised over robots
 and constraints.
+
+IR noise. The IR sensors are analog: their noise is in volts, and through the
+flat far end of the characteristic a little of it is a large distance error.
+Taken at face value, "nothing seen" (0.30 m) flickering to 0.27-0.29 m fills
+every direction with phantom hits, between two of them the corner inference
+puts phantom corners much nearer, and the robots stall. So a reading is judged
+against the noise, in the voltage domain, sensor by sensor (a CFAR-like
+detector):
+
+- the noise ``sigma`` is ``ir_noise_volts`` when given, else estimated online
+  from the sensor's own readings: the median step-to-step voltage change over
+  the last ``noise_time`` seconds, among readings near the "nothing seen"
+  voltage ``V0`` (a moving obstacle there is rare, an empty view is common; a
+  noise-free sensor's empty view does not change at all, so the estimate is
+  then exactly 0 and every reading is believed as it is);
+- a reading is a candidate hit when its voltage exceeds ``V0 + free_sigmas
+  sigma`` (the noise-aware free threshold, about 0.27 m at 0.02 V);
+- a candidate is believed when it exceeds ``V0 + trust_sigmas sigma`` (no
+  Gaussian noise from an empty view gets there, so a near obstacle is avoided
+  at once) or when the same sensor has had a candidate on each of the last
+  ``confirm_steps`` steps; the candidates of a newly confirmed run enter the
+  hit memory too. A single-step noise reading then creates no constraint and
+  never pollutes the memory, and a persistent one does.
 """
 
 from __future__ import annotations
@@ -29,6 +52,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..sensors import IRSpec, distance_to_volts, volts_to_distance
+
+# An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0).
+# Of two successive readings with at least one at V0, both are at V0 with probability 1/3 and
+# else the change is |n|: the 75th percentile of the change is sigma * Phi^-1(13/16) =
+# 0.887 sigma (the median would be 0.319 sigma, but 0 all too often in a small sample).
+_CLIPPED_CHANGE_Q75 = 0.8871
 
 
 @dataclass(frozen=True)
@@ -53,7 +84,32 @@ class AvoidanceConfig:
     n_sensors: int = 9
     sensor_spacing: float = 2.0 * np.pi / 9.0  # rad, sensor j points at phi + j * spacing
     ir_max_range: float = 0.30  # m, reading meaning "nothing seen"
+    # IR noise (see the module docstring). ir_noise_volts: std of each sensor's voltage noise,
+    # V; None = estimate it online, per sensor, over the last noise_time seconds from the
+    # step-to-step voltage changes of readings within noise_band volts of "nothing seen"
+    # (from all the robot's sensors together while a sensor has fewer than
+    # noise_min_samples of them, noise_prior volts while the robot has fewer); 0 = believe
+    # every reading as it is
+    ir_noise_volts: float | None = None
+    noise_time: float = 5.0  # s
+    noise_band: float = 0.2  # V (0.2 V above "nothing seen" is 0.226 m on the Robotino)
+    noise_prior: float = 0.03  # V
+    noise_min_samples: int = 10
+    free_sigmas: float = 2.5  # a candidate hit reads this many noise stds above "nothing seen"
+    trust_sigmas: float = 6.0  # ... and is believed at once this many stds above it
+    confirm_steps: int = 2  # control steps in a row with a candidate hit that confirm it
     enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if self.ir_noise_volts is not None and not self.ir_noise_volts >= 0:
+            raise ValueError(f"ir_noise_volts must be None or >= 0, got {self.ir_noise_volts}")
+        if not (0 <= self.free_sigmas <= self.trust_sigmas):
+            raise ValueError("need 0 <= free_sigmas <= trust_sigmas, got "
+                             f"{self.free_sigmas} and {self.trust_sigmas}")
+        if self.confirm_steps < 1 or self.noise_min_samples < 1:
+            raise ValueError("confirm_steps and noise_min_samples must be >= 1")
+        if not (self.noise_time > 0 and self.noise_band > 0 and self.noise_prior >= 0):
+            raise ValueError("need noise_time > 0, noise_band > 0 and noise_prior >= 0")
 
 
 def braking_limit(gap: np.ndarray, stop_gap: float, brake_accel: float,
@@ -117,6 +173,10 @@ class ObstacleAvoidance:
         self.offsets = np.arange(config.n_sensors) * config.sensor_spacing
         self.memory_steps = max(1, int(round(config.memory / control_dt)))
         self.point_slot = np.repeat(np.arange(self.memory_steps), 2 * config.n_sensors)
+        self.noise_steps = max(2, int(round(config.noise_time / control_dt)))
+        # the Robotino's sensor characteristic, for the voltage domain of the noise
+        self.ir_spec = IRSpec(max_range=config.ir_max_range)
+        self.free_volts = float(distance_to_volts(np.asarray(config.ir_max_range), self.ir_spec))
         self.reset()
 
     def reset(self) -> None:
@@ -124,11 +184,78 @@ class ObstacleAvoidance:
         self.points = np.zeros((self.n, t, k, 2))  # remembered hit points, arena frame
         self.seen = np.zeros((self.n, t, k), dtype=bool)
         self.calls = np.zeros(self.n, dtype=int)  # per robot: IR reads stored so far
+        k = self.config.n_sensors
+        self.last_volts = np.full((self.n, k), np.nan)  # previous raw reading, V
+        # |voltage change| of each sensor's last noise_steps readings near "nothing seen", V
+        self.volt_changes = np.full((self.n, self.noise_steps, k), np.nan)
+        self.noise = np.full((self.n, k), np.nan)  # each sensor's noise std in use, V
+        self.run = np.zeros((self.n, k), dtype=int)  # steps in a row with a candidate hit
         self.side = np.full(self.n, self.config.default_side, dtype=float)
         self.follow_until = np.full(self.n, -np.inf)
         self.blocked = np.zeros(self.n, dtype=bool)
         self.min_gap = np.full(self.n, np.inf)  # nearest obstacle or neighbour (share), m
         self.static_gap = np.full(self.n, np.inf)  # nearest IR point not on a neighbour, m
+
+    def noise_estimate(self, idx: np.ndarray, volts: np.ndarray) -> np.ndarray:
+        """(N, 9) noise std, V, of the sensors of robots ``idx``; feeds them ``volts`` (N, 9).
+
+        ``ir_noise_volts`` when given; else, from the last ``noise_time`` s, the
+        median absolute step-to-step change of the pairs of successive readings
+        of which one reads "nothing seen" (``V0``) and the other at most
+        ``noise_band`` above it: their 75th percentile, scaled to the std of
+        Gaussian voltage noise on an empty view (whose readings are clipped at
+        ``V0``; see ``_CLIPPED_CHANGE_Q75``). A sensor with fewer than
+        ``noise_min_samples`` such pairs uses those of all the robot's sensors.
+        Without noise an empty view does not change, and the pairs with an
+        obstacle coming into view are few: the estimate is 0. Too many of them
+        only make the sensor more cautious about far readings.
+        """
+        cfg = self.config
+        last = self.last_volts[idx]
+        # pairs of successive readings, one of them "nothing seen", the other near it: an empty
+        # view (the change is noise) far more often than an obstacle coming into view
+        # (comparisons with NaN, a first reading, are False)
+        low, high = np.minimum(volts, last), np.maximum(volts, last)
+        near_free = (low <= self.free_volts + 1e-9) & (high <= self.free_volts + cfg.noise_band)
+        slot = self.calls[idx] % self.noise_steps
+        self.volt_changes[idx, slot] = np.where(near_free, np.abs(volts - last), np.nan)
+        self.last_volts[idx] = volts
+        if cfg.ir_noise_volts is not None:
+            return np.full(volts.shape, float(cfg.ir_noise_volts))
+        changes = self.volt_changes[idx]  # (N, T, 9)
+        count = np.sum(np.isfinite(changes), axis=1)  # (N, 9)
+        # (the fill keeps nanpercentile off all-NaN slices; those results are not used)
+        own = np.nanpercentile(np.where(count[:, None, :] > 0, changes, 0.0), 75.0, axis=1)
+        pooled = changes.reshape(idx.size, -1)
+        total = count.sum(axis=1)  # (N,)
+        robot = np.nanpercentile(np.where(total[:, None] > 0, pooled, 0.0), 75.0, axis=1)
+        robot = np.where(total >= cfg.noise_min_samples, robot / _CLIPPED_CHANGE_Q75,
+                         cfg.noise_prior)
+        return np.where(count >= cfg.noise_min_samples, own / _CLIPPED_CHANGE_Q75,
+                        robot[:, None])
+
+    def classify_ir(self, idx: np.ndarray, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 9) candidate and believed hits of the readings ``ir`` (m) of robots ``idx``.
+
+        A candidate reads more than ``free_sigmas`` noise stds above the
+        "nothing seen" voltage; it is believed when it reads more than
+        ``trust_sigmas`` above it or when the sensor has had candidates for
+        ``confirm_steps`` steps in a row. Call once per control step per
+        robot: it advances the noise estimate and the runs.
+        """
+        cfg = self.config
+        volts = distance_to_volts(ir, self.ir_spec)
+        sigma = self.noise_estimate(idx, volts)
+        self.noise[idx] = sigma
+        # in metres, so that without noise a reading just below the maximum is a hit (as before)
+        raw = ir < cfg.ir_max_range - 1e-6
+        free = volts_to_distance(self.free_volts + cfg.free_sigmas * sigma, self.ir_spec)
+        trust = volts_to_distance(self.free_volts + cfg.trust_sigmas * sigma, self.ir_spec)
+        candidate = raw & ((sigma <= 0) | (ir < free))
+        run = np.where(candidate, self.run[idx] + 1, 0)
+        self.run[idx] = run
+        believed = candidate & ((sigma <= 0) | (ir < trust) | (run >= cfg.confirm_steps))
+        return candidate, believed
 
     def _between_rays(self, position: np.ndarray, hits: np.ndarray, seen: np.ndarray,
                       gaps: np.ndarray, reach: np.ndarray, angles: np.ndarray,
@@ -185,7 +312,7 @@ class ObstacleAvoidance:
         angles = heading[:, None] + self.offsets[None, :]
         rays = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (N, 9, 2)
         hits = position[:, None, :] + (radius[:, None] + ir)[..., None] * rays
-        seen = ir < cfg.ir_max_range - 1e-6
+        candidate, seen = self.classify_ir(idx, ir)
         k = cfg.n_sensors
         known = np.concatenate([hits, self.points[idx, :, :k].reshape(idx.size, -1, 2)], axis=1)
         known_seen = np.concatenate([seen, self.seen[idx, :, :k].reshape(idx.size, -1)], axis=1)
@@ -195,6 +322,11 @@ class ObstacleAvoidance:
         slot = self.calls[idx] % self.memory_steps
         self.points[idx, slot] = np.concatenate([hits, between], axis=1)
         self.seen[idx, slot] = np.concatenate([seen, between_seen], axis=1)
+        # a run of candidates just confirmed: its earlier hits (stored unbelieved) are real too
+        confirmed = seen & (self.run[idx] == cfg.confirm_steps) & candidate
+        for back in range(1, min(cfg.confirm_steps, self.memory_steps)):
+            earlier = (self.calls[idx] - back) % self.memory_steps
+            self.seen[idx[:, None], earlier[:, None], np.arange(k)] |= confirmed
         self.calls[idx] += 1
 
         n = idx.size
