@@ -3,7 +3,9 @@
 For N robots in the paper arena (more robots: a larger arena of the same density),
 prints microseconds per control step for: bare pymunk (the same bodies, the same
 substeps, no drive), physics + motor model (compiled kernel and numpy
-reference), and physics + motor model + 9 IR sensors per robot. Run:
+reference), and physics + motor model + 9 IR sensors per robot (the compiled
+cast the env uses). The last rows are the batched world of the learning env:
+A paper arenas of 8 robots in one pymunk Space, all robots in one step. Run:
 
     python benchmarks/physics.py [--steps 400]
 """
@@ -17,7 +19,7 @@ import time
 import numpy as np
 
 from swarmsearch_env.scenario import Arena, RobotSpec, Scenario, get_scenario
-from swarmsearch_env.sensors import IRSensors, IRSpec, StaticGeometry
+from swarmsearch_env.sensors import ArenaGeometry, IRSensors, IRSpec, StaticGeometry
 from swarmsearch_env.world import World
 
 
@@ -67,20 +69,33 @@ def main() -> None:
         world_np = World(scenario, compiled=False)
         motor_np = time_per_step(lambda w=world_np, c=commands: w.step(c), args.steps)
 
-        world = World(scenario)
-        geometry = StaticGeometry.from_polygons(
-            [o.vertices() for o in scenario.obstacles], scenario.arena.bounds())
-        ir = IRSensors(IRSpec(), n)
-
-        def full(w=world, g=geometry, s=ir, c=commands) -> None:
-            w.step(c)
-            s.read(w.poses, g, w.poses[:, :2], w.body_radius)
-
-        everything = time_per_step(full, args.steps)
+        everything = time_per_step(full_step([scenario], commands), args.steps)
         per_robot[n] = everything / n
         print(f"{n:4d} {bare:9.1f} {motor:9.1f} {motor_np:10.1f} {everything:10.1f} "
               f"{everything / n:9.2f} {everything / bare:8.1f}")
     print(f"cost per robot at N=128 / at N=8: {per_robot[128] / per_robot[8]:.2f}")
+    print(f"{'arenas x 8':>10} {'+motor+IR':>10} {'us/robot':>9}")
+    for arenas in (1, 8, 64):
+        rng = np.random.default_rng(0)
+        commands = rng.uniform(-0.3, 0.3, size=(8 * arenas, 3))
+        us = time_per_step(full_step([get_scenario("paper-arena")] * arenas, commands),
+                           max(args.steps // arenas, 20))
+        print(f"{arenas:10d} {us:10.1f} {us / (8 * arenas):9.2f}")
+
+
+def full_step(scenarios: list[Scenario], commands: np.ndarray):
+    """One control step of physics, motors and every robot's 9 IR sensors."""
+    world = World(scenarios)
+    geometry = ArenaGeometry.from_geometries([
+        StaticGeometry.from_polygons([o.vertices() for o in s.obstacles], s.arena.bounds())
+        for s in scenarios])
+    ir = IRSensors(IRSpec(), world.n_robots, mount_radius=world.body_radius)
+
+    def step() -> None:
+        world.step(commands)
+        ir.read_arenas(world.poses, world.arena_first, geometry, world.body_radius)
+
+    return step
 
 
 if __name__ == "__main__":

@@ -85,11 +85,10 @@ class AvoidanceConfig:
     sensor_spacing: float = 2.0 * np.pi / 9.0  # rad, sensor j points at phi + j * spacing
     ir_max_range: float = 0.30  # m, reading meaning "nothing seen"
     # IR noise (see the module docstring). ir_noise_volts: std of each sensor's voltage noise,
-    # V; None = estimate it online, per sensor, over the last noise_time seconds from the
-    # step-to-step voltage changes of readings within noise_band volts of "nothing seen"
-    # (from all the robot's sensors together while a sensor has fewer than
-    # noise_min_samples of them, noise_prior volts while the robot has fewer); 0 = believe
-    # every reading as it is
+    # V; None = estimate it online over the last noise_time seconds from the step-to-step
+    # voltage changes of readings within noise_band volts of "nothing seen", from all the
+    # robot's sensors (or a sensor's own, when higher and it has noise_min_samples of them;
+    # noise_prior volts while the robot has fewer); 0 = believe every reading as it is
     ir_noise_volts: float | None = None
     noise_time: float = 5.0  # s
     noise_band: float = 0.2  # V (0.2 V above "nothing seen" is 0.226 m on the Robotino)
@@ -204,8 +203,10 @@ class ObstacleAvoidance:
         of which one reads "nothing seen" (``V0``) and the other at most
         ``noise_band`` above it: their 75th percentile, scaled to the std of
         Gaussian voltage noise on an empty view (whose readings are clipped at
-        ``V0``; see ``_CLIPPED_CHANGE_Q75``). A sensor with fewer than
-        ``noise_min_samples`` such pairs uses those of all the robot's sensors.
+        ``V0``; see ``_CLIPPED_CHANGE_Q75``), from all the robot's sensors
+        together (the sensors are alike; many samples, a precise estimate), or
+        from the sensor's own pairs where that is higher (a sensor noisier than
+        the others, as with a sensor fault) and it has ``noise_min_samples``.
         Without noise an empty view does not change, and the pairs with an
         obstacle coming into view are few: the estimate is 0. Too many of them
         only make the sensor more cautious about far readings.
@@ -231,8 +232,8 @@ class ObstacleAvoidance:
         robot = np.nanpercentile(np.where(total[:, None] > 0, pooled, 0.0), 75.0, axis=1)
         robot = np.where(total >= cfg.noise_min_samples, robot / _CLIPPED_CHANGE_Q75,
                          cfg.noise_prior)
-        return np.where(count >= cfg.noise_min_samples, own / _CLIPPED_CHANGE_Q75,
-                        robot[:, None])
+        own = np.where(count >= cfg.noise_min_samples, own / _CLIPPED_CHANGE_Q75, 0.0)
+        return np.maximum(own, robot[:, None])
 
     def classify_ir(self, idx: np.ndarray, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 9) candidate and believed hits of the readings ``ir`` (m) of robots ``idx``.
