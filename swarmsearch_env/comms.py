@@ -12,11 +12,17 @@ evaluation centre). Fitness is minimised.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
 
 from .scenario import CommsSpec
+
+try:  # numba is a core dependency, but the package still works without it
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    njit = None
 
 
 class Comms:
@@ -185,9 +191,64 @@ def nearest_neighbours(
     """(..., N, k, 5) for each robot: the k nearest present robots within range.
 
     Each entry is (dx, dy, dvx, dvy, valid) relative to the robot, in the arena
-    frame, nearest first; unused entries are zero with valid = 0. Leading
-    dimensions (arenas) are kept apart: a robot only sees its own arena's.
+    frame, nearest first (equal distances: lower index first); unused entries
+    are zero with valid = 0. Leading dimensions (arenas) are kept apart: a robot
+    only sees its own arena's. Compiled with numba; :func:`nearest_neighbours_numpy`
+    is the reference.
     """
+    if _nearest_kernel is None:  # pragma: no cover - exercised only where numba is missing
+        return nearest_neighbours_numpy(positions, velocities, present, k, comm_range)
+    n = positions.shape[-2]
+    batch = positions.shape[:-2]
+    out = np.zeros(batch + (n, k, 5))
+    if k == 0 or n < 2:
+        return out
+    _nearest_kernel(np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, n, 2),
+                    np.ascontiguousarray(velocities, dtype=np.float64).reshape(-1, n, 2),
+                    np.ascontiguousarray(present, dtype=np.bool_).reshape(-1, n),
+                    float(comm_range), out.reshape(-1, n, k, 5))
+    return out
+
+
+def _nearest(positions, velocities, present, comm_range, out):  # pragma: no cover - compiled
+    """The k nearest present robots within range of every robot of every arena, into ``out``."""
+    n_arenas, n = positions.shape[0], positions.shape[1]
+    k = out.shape[2]
+    distance = np.empty(n)
+    for a in range(n_arenas):
+        for i in range(n):
+            for j in range(n):
+                dx = positions[a, j, 0] - positions[a, i, 0]
+                dy = positions[a, j, 1] - positions[a, i, 1]
+                d = math.sqrt(dx * dx + dy * dy)
+                usable = j != i and present[a, j] and d <= comm_range
+                distance[j] = d if usable else math.inf
+            for m in range(min(k, n - 1)):  # selection: the m-th nearest, ties by index
+                best = -1
+                for j in range(n):
+                    if distance[j] < math.inf and (best < 0 or distance[j] < distance[best]):
+                        best = j
+                if best < 0:
+                    break
+                distance[best] = math.inf
+                out[a, i, m, 0] = positions[a, best, 0] - positions[a, i, 0]
+                out[a, i, m, 1] = positions[a, best, 1] - positions[a, i, 1]
+                out[a, i, m, 2] = velocities[a, best, 0] - velocities[a, i, 0]
+                out[a, i, m, 3] = velocities[a, best, 1] - velocities[a, i, 1]
+                out[a, i, m, 4] = 1.0
+
+
+_nearest_kernel = njit(cache=True, nogil=True)(_nearest) if njit is not None else None
+
+
+def nearest_neighbours_numpy(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    present: np.ndarray,
+    k: int,
+    comm_range: float,
+) -> np.ndarray:
+    """:func:`nearest_neighbours` in numpy (the reference, and the fallback without numba)."""
     n = positions.shape[-2]
     batch = positions.shape[:-2]
     out = np.zeros(batch + (n, k, 5))

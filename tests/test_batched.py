@@ -172,3 +172,27 @@ def test_world_arenas_do_not_touch_and_reset_in_place() -> None:
     np.testing.assert_array_equal(world.poses, x0)
     assert world.contacts.static_events.sum() == 0 and not world.bumper.any()
     assert np.all(world.drive_state.wheel_speed == 0.0)
+
+
+def test_compiled_neighbours_equal_the_numpy_reference() -> None:
+    from swarmsearch_env.comms import nearest_neighbours, nearest_neighbours_numpy
+
+    rng = np.random.default_rng(0)
+    for trial in range(60):
+        arenas, n, k = rng.integers(1, 4), rng.integers(1, 9), rng.integers(0, 5)
+        if trial % 2:  # a lattice: many equal distances, where the order must tie-break alike
+            positions = rng.integers(0, 4, (arenas, n, 2)) * 0.5
+        else:
+            positions = rng.uniform(0, 3, (arenas, n, 2))
+        velocities = rng.normal(size=(arenas, n, 2))
+        present = rng.random((arenas, n)) > 0.3
+        comm_range = float(rng.choice([0.6, 1.2, np.inf]))
+        expected = nearest_neighbours_numpy(positions, velocities, present, k, comm_range)
+        np.testing.assert_array_equal(
+            nearest_neighbours(positions, velocities, present, k, comm_range), expected)
+        np.testing.assert_array_equal(
+            nearest_neighbours(positions[0], velocities[0], present[0], k, comm_range),
+            expected[0])
+    far = nearest_neighbours(np.array([[0.0, 0.0], [5.0, 0.0]]), np.zeros((2, 2)),
+                             np.ones(2, bool), 1, 1.0)
+    assert not far[..., 4].any(), "out of range is not a neighbour"
