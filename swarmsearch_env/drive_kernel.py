@@ -35,22 +35,28 @@ def parameter_matrix(drive) -> np.ndarray:  # type: ignore[no-untyped-def]
     return np.ascontiguousarray(np.column_stack(cols), dtype=np.float64)
 
 
-def _substep(rows, alpha, params, setpoints, use_pi, active, current_scale, full_electrical,
+def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale, full_electrical,
              dt, wheel_speed, integrator, current, voltage, slipping, slip_direction, energy,
              power, out):  # pragma: no cover - compiled
-    """Advance every robot's drive by dt and write the global force and torque to ``out``."""
+    """Advance every robot's drive by dt and write the global force and torque to ``out``.
+
+    ``alpha_trig`` (N, 3, 2) holds cos and sin of each wheel's mounting angle, so
+    that a wheel's direction phi + alpha costs one sine and cosine per robot.
+    """
     n_robots = rows.shape[0]
     for i in range(n_robots):
         p = params[i]
         r, n = p[R_WHEEL], p[GEAR]
         phi, vx, vy, w = rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 3]
+        sin_phi, cos_phi = math.sin(phi), math.cos(phi)
         fx = 0.0
         fy = 0.0
         torque = 0.0
         robot_power = 0.0
         for j in range(3):
-            a = phi + alpha[i, j]
-            s, c = math.sin(a), math.cos(a)
+            cos_alpha, sin_alpha = alpha_trig[i, j, 0], alpha_trig[i, j, 1]
+            s = sin_phi * cos_alpha + cos_phi * sin_alpha  # sin(phi + alpha)
+            c = cos_phi * cos_alpha - sin_phi * sin_alpha  # cos(phi + alpha)
             contact = c * vy - s * vx + p[WHEEL_DISTANCE] * w  # eq. (1) times r
             # encoders: a slipping wheel grips again once the ground has caught up
             if slipping[i, j] and (r * wheel_speed[i, j] - contact) * slip_direction[i, j] <= 1e-6:

@@ -220,6 +220,8 @@ class World:
             raise ValueError("compiled=True needs numba, which is not installed")
         self.compiled = bool(compiled)
         self._kernel_params = drive_kernel.parameter_matrix(self.drive)
+        alpha = self.drive.alpha  # cos and sin of the wheel angles, for the kernel
+        self._alpha_trig = np.ascontiguousarray(np.stack([np.cos(alpha), np.sin(alpha)], -1))
         self._ones = np.ones((self.n_robots, 3))
         self.external = np.array([r.kind == "real" for s in scenarios for r in s.robots],
                                  dtype=bool)
@@ -494,11 +496,11 @@ class World:
         out = self._force_rows()
         inputs = np.ascontiguousarray(inputs, dtype=np.float64)
         scale = np.ascontiguousarray(scale, dtype=np.float64)
-        kernel, params, alpha = drive_kernel.substep, self._kernel_params, self.drive.alpha
+        kernel, params, alpha_trig = drive_kernel.substep, self._kernel_params, self._alpha_trig
         full = self.drive.full_electrical
         for _ in range(self.substeps):
             rows = self._read_motion()
-            kernel(rows, alpha, params, inputs, use_pi, mask, scale, full, dt,
+            kernel(rows, alpha_trig, params, inputs, use_pi, mask, scale, full, dt,
                    state.wheel_speed, state.integrator, state.current, state.voltage,
                    state.slipping, state.slip_direction, state.energy, state.power, out)
             self._apply_and_step(out)
