@@ -212,3 +212,25 @@ def test_single_robot_env_with_partners_and_registration() -> None:
     assert truncated and not terminated and info["is_success"] is False
     assert "metrics" in info and "episode" not in info
     env.close()
+
+
+@BOTH
+def test_sb3_vec_wrappers_accept_the_vec_env(batched: bool) -> None:
+    """SB3's own checks on a VecEnv: NaN/inf watch, normalisation, monitoring, space checks."""
+    from stable_baselines3.common.utils import check_for_correct_spaces
+    from stable_baselines3.common.vec_env import VecCheckNan, VecNormalize
+
+    inner = make_vec_env("paper-interaction-4", 2, seed=0, max_time=1.0, batched=batched)
+    check_for_correct_spaces(inner, inner.observation_space, inner.action_space)
+    venv = VecNormalize(VecCheckNan(VecMonitor(inner), raise_exception=True), gamma=0.99)
+    obs = venv.reset()
+    rng = np.random.default_rng(0)
+    episodes = 0
+    for _ in range(25):  # past the time limit: auto-reset inside the wrappers
+        obs, rewards, dones, infos = venv.step(
+            rng.uniform(-1, 1, (venv.num_envs, 3)).astype(np.float32))
+        episodes += sum("episode" in info for info in infos)
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards))
+    assert episodes == venv.num_envs * 2
+    assert venv.get_attr("n_robots") == [4] * venv.num_envs
+    assert venv.env_is_wrapped(gymnasium.Wrapper) == [False] * venv.num_envs
