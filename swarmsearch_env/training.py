@@ -3,9 +3,10 @@
     swarmsearch train --algo ppo --scenario random --timesteps 2000000 --out runs/ppo
 
 One shared network for every robot (parameter sharing) is trained on a
-:class:`~swarmsearch_env.vector.SwarmVecEnv` (``--arenas`` arenas, every robot a
-slot) under ``VecMonitor`` and reward normalisation (``VecNormalize``, rewards
-only: the saved model needs nothing else to act). Time steps count robot steps
+:class:`~swarmsearch_env.vector.BatchedVecEnv` (``--arenas`` arenas stepped as
+one batched env, every robot a slot) under ``VecMonitor`` and reward
+normalisation (``VecNormalize``, rewards only: the saved model needs nothing
+else to act). Time steps count robot steps
 (agent-steps): one control step of an 8-robot arena is 8.
 
 Writes to ``--out``: ``model.zip`` (final), ``best_model.zip`` (best periodic
@@ -40,7 +41,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 
 from .env import RewardWeights, SwarmSearchEnv
 from .experiments import run_episode
-from .vector import SwarmVecEnv, make_vec_env
+from .vector import BatchedVecEnv, SwarmVecEnv, make_vec_env
 
 EVAL_SEED_BASE = 1_000_000  # evaluation seeds and layout seeds start here, away from training's
 
@@ -81,7 +82,7 @@ class TrainConfig:
     normalize_reward: bool = True
 
 
-def make_training_env(config: TrainConfig) -> SwarmVecEnv:
+def make_training_env(config: TrainConfig) -> BatchedVecEnv | SwarmVecEnv:
     """The training VecEnv of ``config`` (seeded; "random" draws a layout every reset)."""
     randomize = config.scenario == "random"
     return make_vec_env(config.scenario, config.arenas, seed=config.seed,
