@@ -7,8 +7,10 @@ learned policies.
 
     >>> import swarmsearch_env
     >>> env = swarmsearch_env.parallel_env(scenario="paper-arena")
+    >>> batch = swarmsearch_env.batched_env("paper-arena", n_arenas=64)  # arrays, many arenas
 """
 
+from .batched import BatchedSwarmSearch, batched_env
 from .env import RewardWeights, SwarmSearchEnv, env, observation_layout, parallel_env, raw_env
 from .robotino import ROBOTINO2, ROBOTINO3, RobotinoParams, make_params
 from .scenario import Scenario, ScenarioError, get_scenario, list_scenarios, load_scenario
@@ -16,6 +18,7 @@ from .scenario import Scenario, ScenarioError, get_scenario, list_scenarios, loa
 __version__ = "0.1.0"
 
 __all__ = [
+    "BatchedSwarmSearch",
     "ROBOTINO2",
     "ROBOTINO3",
     "RewardWeights",
@@ -23,6 +26,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SwarmSearchEnv",
+    "batched_env",
     "env",
     "get_scenario",
     "list_scenarios",

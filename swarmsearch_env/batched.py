@@ -346,3 +346,16 @@ class BatchedSwarmSearch:
             robot=world.contacts.robot_events[rows], path_length=self.path_length[a],
             dropped=self.dropped[a], faults=[e.as_dict() for e in self.faults[a].log],
             messages_sent=int(self.comms.sent[a]), messages_lost=int(self.comms.lost[a]))
+
+
+def batched_env(scenario: str | Scenario = "paper-arena", n_arenas: int = 64,
+                **options: Any) -> BatchedSwarmSearch:
+    """``n_arenas`` arenas of ``parallel_env(scenario, **options)`` as one batched env.
+
+    ``dead_agents`` is "keep" (a failed robot's slot stays, zeroed); the other
+    options are those of :class:`~swarmsearch_env.env.SwarmSearchEnv`.
+    """
+    if options.get("dead_agents", "keep") != "keep":
+        raise ValueError("the batched env keeps the slots of failed robots: dead_agents='keep'")
+    return BatchedSwarmSearch(SwarmSearchEnv(scenario, **{**options, "dead_agents": "keep"}),
+                              n_arenas)

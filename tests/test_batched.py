@@ -196,3 +196,23 @@ def test_compiled_neighbours_equal_the_numpy_reference() -> None:
     far = nearest_neighbours(np.array([[0.0, 0.0], [5.0, 0.0]]), np.zeros((2, 2)),
                              np.ones(2, bool), 1, 1.0)
     assert not far[..., 4].any(), "out of range is not a neighbour"
+
+
+def test_batched_env_entry_point_runs_a_user_loop() -> None:
+    import swarmsearch_env
+
+    batch = swarmsearch_env.batched_env("paper-arena", n_arenas=4, max_time=1.0)
+    obs = batch.reset(seed=0)
+    assert obs.shape == (4, 8, 45) and obs.dtype == np.float32
+    ends = 0
+    for _ in range(25):
+        obs, rewards, done, time_limit = batch.step(np.zeros((4, 8, 3)))
+        assert rewards.shape == (4, 8) and done.shape == time_limit.shape == (4,)
+        if done.any():
+            ends += int(done.sum())
+            assert time_limit[done].all()
+            obs[done] = batch.reset_arenas(done)[done]
+            assert np.all(obs[done][..., -1] == 1.0)  # fresh episodes: all the time left
+    assert ends == 8
+    with pytest.raises(ValueError, match="dead_agents"):
+        swarmsearch_env.batched_env("paper-arena", 2, dead_agents="remove")
