@@ -8,6 +8,9 @@ import pytest
 import swarmsearch_env
 from swarmsearch_env.policies import (
     POLICIES,
+    AvoidanceConfig,
+    ObstacleAvoidance,
+    braking_limit,
     classic_pso_update,
     force_factors_from_classic,
     make_config,
@@ -15,6 +18,7 @@ from swarmsearch_env.policies import (
     mechanical_pso_update,
 )
 from swarmsearch_env.scenario import FaultSpec, FieldSpec, RobotSpec, Scenario, get_scenario
+from swarmsearch_env.sensors import IRSpec, distance_to_volts, volts_to_distance
 
 RNG = np.random.default_rng(12345)
 
@@ -211,6 +215,108 @@ def test_the_others_find_the_target_after_robot_4_drops_out() -> None:
     metrics = run(env, make_policy("mechanical-pso", env), seed=0)
     assert metrics["failed"] == ["robot_4"]
     assert metrics["success"] and metrics["finder"] != "robot_4"
+
+
+# ------------------------------------------------------------------ IR noise
+
+
+def avoid(avoidance, ir, time, desired=(0.4, 0.0)):
+    """One avoidance step of robots at the origin facing +x (sensor 1 looks along +x)."""
+    n = avoidance.n
+    ir = np.asarray(ir, dtype=float).reshape(n, 9)
+    return avoidance.safe_velocity(np.arange(n), np.zeros((n, 2)), np.zeros(n), ir,
+                                   np.zeros((n, 1, 5)), np.tile(desired, (n, 1)), time)
+
+
+def noisy_ir(true_distances, sigma, rng):
+    """IR readings as the env makes them: voltage noise through the characteristic, float32."""
+    spec = IRSpec(noise_std_volts=sigma)
+    volts = distance_to_volts(np.asarray(true_distances, dtype=float), spec)
+    volts = volts + rng.normal(0.0, sigma, volts.shape)
+    return volts_to_distance(volts, spec).astype(np.float32).astype(float)
+
+
+def test_a_single_noisy_ir_reading_makes_no_obstacle_and_a_persistent_one_does() -> None:
+    avoidance = ObstacleAvoidance(AvoidanceConfig(ir_noise_volts=0.02), 1, np.array([0.185]))
+    empty = np.full(9, 0.30)
+    far = empty.copy()
+    far[0] = 0.26  # ahead, 3.6 std of 0.02 V above "nothing seen": noise, or an obstacle?
+    assert avoid(avoidance, empty, 0.0)[0] == pytest.approx([0.4, 0.0])
+    v = avoid(avoidance, far, 0.1)  # one step: not believed, no constraint, not remembered
+    assert v[0] == pytest.approx([0.4, 0.0]) and avoidance.min_gap[0] == np.inf
+    avoid(avoidance, empty, 0.2)
+    assert avoidance.min_gap[0] == np.inf and not avoidance.seen.any()
+    avoid(avoidance, far, 0.3)
+    v = avoid(avoidance, far, 0.4)  # the second step in a row: an obstacle ahead
+    assert avoidance.min_gap[0] == pytest.approx(0.26)
+    assert v[0, 0] <= braking_limit(np.array(0.26), 0.06, 0.5, 0.3) + 1e-9 < 0.4
+    assert avoidance.seen[0, :, 0].sum() == 2  # both hits remembered, the first one too
+    near = empty.copy()
+    near[0] = 0.10  # far beyond what noise makes of an empty view: believed at once
+    avoidance.reset()
+    v = avoid(avoidance, near, 0.0)
+    assert avoidance.min_gap[0] == pytest.approx(0.10) and v[0, 0] < 0.2
+    avoidance.reset()  # the filter starts afresh: one far reading is not believed
+    avoid(avoidance, far, 0.0)
+    assert avoidance.min_gap[0] == np.inf
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.01, 0.03])
+def test_the_ir_noise_is_estimated_online_and_phantom_hits_are_rare(sigma) -> None:
+    n, steps = 16, 100
+    avoidance = ObstacleAvoidance(AvoidanceConfig(), n, np.full(n, 0.185))
+    rng = np.random.default_rng(3)
+    truth = np.full((n, 9), 0.30)
+    truth[:, 4] = 0.20  # a wall behind, in view of sensor 5
+    empty = [0, 1, 2, 3, 5, 6, 7, 8]
+    phantoms = 0
+    for step in range(steps):
+        avoid(avoidance, noisy_ir(truth, sigma, rng) if sigma else truth, 0.1 * step,
+              desired=(0.0, 0.0))
+        slot = step % avoidance.memory_steps
+        assert avoidance.seen[:, slot, 4].all()  # the wall: always believed
+        if step == 1:  # the noise is found at the second reading; the first one is forgotten
+            assert not avoidance.seen[:, :, empty].any()
+        if step >= 1:
+            phantoms += int(avoidance.seen[:, slot, empty].sum())
+    estimate = avoidance.noise
+    if sigma == 0.0:
+        assert np.all(estimate == 0.0)  # without noise every reading is believed, as before
+    else:
+        assert np.mean(estimate) == pytest.approx(sigma, rel=0.1)
+        assert np.all(np.abs(estimate / sigma - 1.0) < 0.3)
+        # taken at face value, half the readings of an empty view would be obstacles
+        assert phantoms < 0.002 * n * len(empty) * steps
+
+
+@pytest.mark.parametrize("scenario", ["paper-interaction-4", "paper-arena"])
+def test_mechanical_pso_searches_with_noisy_ir_sensors(scenario) -> None:
+    """0.02 V of IR noise made the robots stall at phantom obstacles (no success in 300 s)."""
+    env = swarmsearch_env.parallel_env(scenario, ir_noise_volts=0.02, max_time=60.0)
+    policy = make_policy("mechanical-pso", env)
+    assert run(env, policy, seed=0)["success"]
+    assert 0.01 < np.mean(policy.avoidance.noise) < 0.03  # it found the noise
+
+
+def test_noise_aware_avoidance_changes_nothing_without_noise_and_resets() -> None:
+    def actions_of(env, policy, seed):
+        out = []
+        run(env, policy, seed, on_step=lambda env, policy, actions: out.append(actions))
+        return out
+
+    env = swarmsearch_env.parallel_env("paper-arena", max_time=6.0)
+    online = make_policy("mechanical-pso", env)
+    trusting = make_policy("mechanical-pso", env, avoidance={"ir_noise_volts": 0.0})
+    for a, b in zip(actions_of(env, online, 1), actions_of(env, trusting, 1), strict=True):
+        for agent in a:
+            np.testing.assert_array_equal(a[agent], b[agent])
+    assert np.all(online.avoidance.noise == 0.0)
+    noisy = swarmsearch_env.parallel_env("paper-arena", max_time=4.0, ir_noise_volts=0.02)
+    policy = make_policy("mechanical-pso", noisy)
+    first, again = actions_of(noisy, policy, 2), actions_of(noisy, policy, 2)
+    for a, b in zip(first, again, strict=True):  # the filters and the estimate were reset
+        for agent in a:
+            np.testing.assert_array_equal(a[agent], b[agent])
 
 
 # ------------------------------------------------------------------ interface

@@ -32,11 +32,12 @@ against the noise, in the voltage domain, sensor by sensor (a CFAR-like
 detector):
 
 - the noise ``sigma`` is ``ir_noise_volts`` when given, else estimated online
-  from the sensor's own readings: the median step-to-step voltage change over
-  the last ``noise_time`` seconds, among readings near the "nothing seen"
-  voltage ``V0`` (a moving obstacle there is rare, an empty view is common; a
-  noise-free sensor's empty view does not change at all, so the estimate is
-  then exactly 0 and every reading is believed as it is);
+  from the robot's own readings over the last ``noise_time`` seconds: from the
+  flicker of its sensors, the readings between two "nothing seen" readings
+  (voltage ``V0``) of the same sensor. In an empty view they are noise; an
+  obstacle stays in view longer than one step (so only a rare glimpse of one
+  counts). A noise-free empty view reads exactly ``V0``, so the estimate is
+  then 0 and every reading is believed as it is, as without this stage;
 - a reading is a candidate hit when its voltage exceeds ``V0 + free_sigmas
   sigma`` (the noise-aware free threshold, about 0.27 m at 0.02 V);
 - a candidate is believed when it exceeds ``V0 + trust_sigmas sigma`` (no
@@ -55,11 +56,9 @@ import numpy as np
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
 
-# An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0).
-# Of two successive readings with at least one at V0, both are at V0 with probability 1/3 and
-# else the change is |n|: the 75th percentile of the change is sigma * Phi^-1(13/16) =
-# 0.887 sigma (the median would be 0.319 sigma, but 0 all too often in a small sample).
-_CLIPPED_CHANGE_Q75 = 0.8871
+# An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0):
+# the 75th percentile of its excess over V0 is sigma * Phi^-1(3/4) (the median would be 0).
+_CLIPPED_EXCESS_Q75 = 0.6745
 
 
 @dataclass(frozen=True)
@@ -84,16 +83,18 @@ class AvoidanceConfig:
     n_sensors: int = 9
     sensor_spacing: float = 2.0 * np.pi / 9.0  # rad, sensor j points at phi + j * spacing
     ir_max_range: float = 0.30  # m, reading meaning "nothing seen"
-    # IR noise (see the module docstring). ir_noise_volts: std of each sensor's voltage noise,
-    # V; None = estimate it online over the last noise_time seconds from the step-to-step
-    # voltage changes of readings within noise_band volts of "nothing seen", from all the
-    # robot's sensors (or a sensor's own, when higher and it has noise_min_samples of them;
-    # noise_prior volts while the robot has fewer); 0 = believe every reading as it is
+    # IR noise (see the module docstring and ObstacleAvoidance.noise_estimate).
+    # ir_noise_volts: std of the sensors' voltage noise, V; 0 = believe every reading as it
+    # is; None = estimate it online, per robot, from the readings (at most noise_band volts
+    # above "nothing seen") that came between two "nothing seen" readings of a sensor in the
+    # last noise_time seconds: robust (outliers left out) from noise_min_samples of them on,
+    # their rms before that, noise_prior before the first (the first two steps; 0 = trust them)
     ir_noise_volts: float | None = None
-    noise_time: float = 5.0  # s
+    noise_time: float = 10.0  # s
     noise_band: float = 0.2  # V (0.2 V above "nothing seen" is 0.226 m on the Robotino)
-    noise_prior: float = 0.03  # V
-    noise_min_samples: int = 10
+    noise_prior: float = 0.0  # V
+    noise_min_samples: int = 50
+    noise_update: float = 1.0  # s, how often the estimate is recomputed (once it has them)
     free_sigmas: float = 2.5  # a candidate hit reads this many noise stds above "nothing seen"
     trust_sigmas: float = 6.0  # ... and is believed at once this many stds above it
     confirm_steps: int = 2  # control steps in a row with a candidate hit that confirm it
@@ -107,8 +108,42 @@ class AvoidanceConfig:
                              f"{self.free_sigmas} and {self.trust_sigmas}")
         if self.confirm_steps < 1 or self.noise_min_samples < 1:
             raise ValueError("confirm_steps and noise_min_samples must be >= 1")
-        if not (self.noise_time > 0 and self.noise_band > 0 and self.noise_prior >= 0):
-            raise ValueError("need noise_time > 0, noise_band > 0 and noise_prior >= 0")
+        if not (self.noise_time > 0 and self.noise_band > 0 and self.noise_prior >= 0
+                and self.noise_update > 0):
+            raise ValueError("need noise_time, noise_band, noise_update > 0, noise_prior >= 0")
+
+
+def nan_quantile(values: np.ndarray, q: float, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``q`` quantile (interpolated) of the finite entries along ``axis``, and their count.
+
+    Vectorised (``np.nanquantile`` loops over the slices in Python); 0 where a
+    slice has no finite entry.
+    """
+    finite = np.isfinite(values)
+    count = finite.sum(axis=axis)
+    ordered = np.moveaxis(np.sort(np.where(finite, values, np.inf), axis=axis), axis, -1)
+    pos = q * np.maximum(count - 1, 0)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, np.maximum(count - 1, 0))
+    some = count > 0
+    a = np.where(some, np.take_along_axis(ordered, lo[..., None], axis=-1)[..., 0], 0.0)
+    b = np.where(some, np.take_along_axis(ordered, hi[..., None], axis=-1)[..., 0], 0.0)
+    return a + (pos - lo) * (b - a), count
+
+
+def clipped_noise_std(samples: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Noise std (V) from excess voltages ``max(0, n)`` (NaN: no sample) along ``axis``; count.
+
+    Robust and efficient: the 75th percentile (``_CLIPPED_EXCESS_Q75`` std) sets
+    a cap of 4 std, which leaves out glimpses of real obstacles; the rms of the
+    samples under it (``E[max(0, n)^2] = sigma^2 / 2``) is the estimate. 0 where
+    most samples are 0 (no noise).
+    """
+    q75, count = nan_quantile(samples, 0.75, axis=axis)
+    cap = 4.0 * q75 / _CLIPPED_EXCESS_Q75
+    kept = np.isfinite(samples) & (samples <= np.expand_dims(cap, axis))
+    square = np.sum(np.where(kept, samples, 0.0) ** 2, axis=axis)
+    return np.sqrt(2.0 * square / np.maximum(kept.sum(axis=axis), 1)), count
 
 
 def braking_limit(gap: np.ndarray, stop_gap: float, brake_accel: float,
@@ -173,6 +208,7 @@ class ObstacleAvoidance:
         self.memory_steps = max(1, int(round(config.memory / control_dt)))
         self.point_slot = np.repeat(np.arange(self.memory_steps), 2 * config.n_sensors)
         self.noise_steps = max(2, int(round(config.noise_time / control_dt)))
+        self.update_steps = max(1, int(round(config.noise_update / control_dt)))
         # the Robotino's sensor characteristic, for the voltage domain of the noise
         self.ir_spec = IRSpec(max_range=config.ir_max_range)
         self.free_volts = float(distance_to_volts(np.asarray(config.ir_max_range), self.ir_spec))
@@ -183,12 +219,17 @@ class ObstacleAvoidance:
         self.points = np.zeros((self.n, t, k, 2))  # remembered hit points, arena frame
         self.seen = np.zeros((self.n, t, k), dtype=bool)
         self.calls = np.zeros(self.n, dtype=int)  # per robot: IR reads stored so far
-        k = self.config.n_sensors
-        self.last_volts = np.full((self.n, k), np.nan)  # previous raw reading, V
-        # |voltage change| of each sensor's last noise_steps readings near "nothing seen", V
-        self.volt_changes = np.full((self.n, self.noise_steps, k), np.nan)
-        self.noise = np.full((self.n, k), np.nan)  # each sensor's noise std in use, V
-        self.run = np.zeros((self.n, k), dtype=int)  # steps in a row with a candidate hit
+        # the IR noise stage (module docstring), per sensor: its filters start afresh
+        shape = (self.n, self.config.n_sensors)
+        self.last_volts = np.full(shape, np.nan)  # last raw reading, V
+        self.previous_volts = np.full(shape, np.nan)  # the one before it, V
+        # excess over "nothing seen" of readings between two "nothing seen" readings, V (NaN:
+        # no sample), of each sensor's last noise_steps steps
+        self.flicker = np.full((self.n, self.noise_steps, shape[1]), np.nan)
+        self.noise = np.full(shape, np.nan)  # each sensor's noise std in use, V
+        self.start_noise = np.full(self.n, np.nan)  # V, from the first two readings
+        self.noisy = np.zeros(self.n, dtype=bool)  # the robot has found its sensors noisy
+        self.run = np.zeros(shape, dtype=int)  # steps in a row with a candidate hit
         self.side = np.full(self.n, self.config.default_side, dtype=float)
         self.follow_until = np.full(self.n, -np.inf)
         self.blocked = np.zeros(self.n, dtype=bool)
@@ -199,40 +240,67 @@ class ObstacleAvoidance:
         """(N, 9) noise std, V, of the sensors of robots ``idx``; feeds them ``volts`` (N, 9).
 
         ``ir_noise_volts`` when given; else, from the last ``noise_time`` s, the
-        median absolute step-to-step change of the pairs of successive readings
-        of which one reads "nothing seen" (``V0``) and the other at most
-        ``noise_band`` above it: their 75th percentile, scaled to the std of
-        Gaussian voltage noise on an empty view (whose readings are clipped at
-        ``V0``; see ``_CLIPPED_CHANGE_Q75``), from all the robot's sensors
-        together (the sensors are alike; many samples, a precise estimate), or
-        from the sensor's own pairs where that is higher (a sensor noisier than
-        the others, as with a sensor fault) and it has ``noise_min_samples``.
-        Without noise an empty view does not change, and the pairs with an
-        obstacle coming into view are few: the estimate is 0. Too many of them
-        only make the sensor more cautious about far readings.
+        excess voltage over "nothing seen" (``V0``) of the readings (at most
+        ``noise_band`` above it) that a sensor had between two ``V0`` readings
+        gives the std of Gaussian voltage noise on an empty view (clipped at
+        ``V0``; :func:`clipped_noise_std`): from all the robot's sensors together
+        (the sensors are alike; many samples, a precise estimate), or from the
+        sensor's own samples where that is higher (a sensor noisier than the
+        others, as with a sensor fault) and it has ``noise_min_samples``. With
+        fewer than ``noise_min_samples`` in all, their plain rms, or the rms
+        change between the first two readings (the robot still at rest) if
+        higher; ``noise_prior`` before that. Without noise an empty view reads
+        ``V0`` throughout, and an obstacle seen for one step only is rare: the
+        estimate is 0 (a glimpse alone does not count).
         """
         cfg = self.config
-        last = self.last_volts[idx]
-        # pairs of successive readings, one of them "nothing seen", the other near it: an empty
-        # view (the change is noise) far more often than an obstacle coming into view
-        # (comparisons with NaN, a first reading, are False)
-        low, high = np.minimum(volts, last), np.maximum(volts, last)
-        near_free = (low <= self.free_volts + 1e-9) & (high <= self.free_volts + cfg.noise_band)
+        last, before = self.last_volts[idx], self.previous_volts[idx]
+        # the last reading, between two "nothing seen" ones: in an empty view it is noise
+        # (comparisons with NaN, before the first readings, are False)
+        excess = last - self.free_volts
+        between = ((before <= self.free_volts + 1e-9) & (volts <= self.free_volts + 1e-9)
+                   & (excess <= cfg.noise_band))
         slot = self.calls[idx] % self.noise_steps
-        self.volt_changes[idx, slot] = np.where(near_free, np.abs(volts - last), np.nan)
+        self.flicker[idx, slot] = np.where(between, np.maximum(excess, 0.0), np.nan)
+        # the first two readings, the robot still at rest: a change is noise (of pairs with one
+        # reading at V0, 1/3 do not change, 2/3 change by |n|: E[change^2] = 2/3 sigma^2)
+        low, high = np.minimum(volts, last), np.maximum(volts, last)
+        pair = (low <= self.free_volts + 1e-9) & (high <= self.free_volts + cfg.noise_band)
+        change2 = np.sum(np.where(pair, (volts - last) ** 2, 0.0), axis=1)
+        start = np.sqrt(1.5 * change2 / np.maximum(pair.sum(axis=1), 1))
+        second = self.calls[idx] == 1
+        self.start_noise[idx[second]] = start[second]
+        self.previous_volts[idx] = last
         self.last_volts[idx] = volts
         if cfg.ir_noise_volts is not None:
-            return np.full(volts.shape, float(cfg.ir_noise_volts))
-        changes = self.volt_changes[idx]  # (N, T, 9)
-        count = np.sum(np.isfinite(changes), axis=1)  # (N, 9)
-        # (the fill keeps nanpercentile off all-NaN slices; those results are not used)
-        own = np.nanpercentile(np.where(count[:, None, :] > 0, changes, 0.0), 75.0, axis=1)
-        pooled = changes.reshape(idx.size, -1)
-        total = count.sum(axis=1)  # (N,)
-        robot = np.nanpercentile(np.where(total[:, None] > 0, pooled, 0.0), 75.0, axis=1)
-        robot = np.where(total >= cfg.noise_min_samples, robot / _CLIPPED_CHANGE_Q75,
-                         cfg.noise_prior)
-        own = np.where(count >= cfg.noise_min_samples, own / _CLIPPED_CHANGE_Q75, 0.0)
+            self.noise[idx] = cfg.ir_noise_volts
+            return self.noise[idx]
+        # the noise changes slowly: with enough samples, recomputed every noise_update seconds
+        total = np.isfinite(self.flicker[idx]).sum(axis=(1, 2))
+        due = ((total < cfg.noise_min_samples) | (self.calls[idx] % self.update_steps == 0)
+               | np.isnan(self.noise[idx, 0]))
+        if due.any():
+            self.noise[idx[due]] = self._estimate(idx[due])
+        return self.noise[idx]
+
+    def _estimate(self, idx: np.ndarray) -> np.ndarray:
+        """(N, 9) noise std, V, of the sensors of robots ``idx`` from their samples now."""
+        cfg = self.config
+        samples = self.flicker[idx]  # (N, T, 9)
+        own, count = clipped_noise_std(samples, axis=1)  # (N, 9)
+        pooled = samples.reshape(idx.size, -1)
+        robot, total = clipped_noise_std(pooled, axis=1)  # (N,)
+        # few samples yet: their rms, efficient (E[max(0, n)^2] = sigma^2 / 2) if less robust,
+        # or the estimate from the start if higher (noise_prior before the second reading).
+        # Noise flickers half the samples; one glimpse of an obstacle is not noise.
+        valid = np.where(np.isfinite(pooled), pooled, 0.0)
+        flickers = np.sum(valid > 0, axis=1)
+        rms = np.sqrt(2.0 * np.sum(valid**2, axis=1) / np.maximum(total, 1))
+        rms = np.where((flickers >= 2) & (flickers >= 0.25 * total), rms, 0.0)
+        start = self.start_noise[idx]
+        early = np.maximum(rms, np.where(np.isnan(start), cfg.noise_prior, start))
+        robot = np.where(total >= cfg.noise_min_samples, robot, early)
+        own = np.where(count >= cfg.noise_min_samples, own, 0.0)
         return np.maximum(own, robot[:, None])
 
     def classify_ir(self, idx: np.ndarray, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -247,7 +315,13 @@ class ObstacleAvoidance:
         cfg = self.config
         volts = distance_to_volts(ir, self.ir_spec)
         sigma = self.noise_estimate(idx, volts)
-        self.noise[idx] = sigma
+        # noise found for the first time: the hits believed so far were taken at face value
+        # (and so were the runs of candidates: the last reading is judged again)
+        found = (sigma.max(axis=1) > 0) & ~self.noisy[idx]
+        self.seen[idx[found]] = False
+        self.noisy[idx] |= found
+        again = self.previous_volts[idx] > self.free_volts + cfg.free_sigmas * sigma
+        self.run[idx[found]] = again[found]
         # in metres, so that without noise a reading just below the maximum is a hit (as before)
         raw = ir < cfg.ir_max_range - 1e-6
         free = volts_to_distance(self.free_volts + cfg.free_sigmas * sigma, self.ir_spec)
