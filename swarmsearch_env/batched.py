@@ -132,8 +132,12 @@ class BatchedSwarmSearch:
         self.path_length = np.zeros((A, N))
         self.last_ir = np.full((A, N, 9), t.ir_spec.max_range)
         self.fitness = np.zeros((A, N))
+        self.done = np.zeros(A, bool)
+        self.time_limit = np.zeros(A, bool)
+        self._final_metrics: dict[int, dict[str, Any]] = {}
         self._fault_state()
-        return self._start(np.ones(A, bool))
+        self._last_obs = self._start(np.ones(A, bool))
+        return self._last_obs.copy()
 
     def reset_arenas(self, arenas: np.ndarray) -> np.ndarray:
         """Restart the arenas where ``arenas`` (A,) is True, in place; (A, N, obs) observations.
@@ -163,8 +167,14 @@ class BatchedSwarmSearch:
         self.drift[arenas] = 0.0
         self.path_length[arenas] = 0.0
         self.last_ir[arenas] = self.template.ir_spec.max_range
+        self.done[arenas] = False
+        self.time_limit[arenas] = False
+        for a in np.flatnonzero(arenas):
+            self._final_metrics.pop(int(a), None)
         self._fault_state()
-        return self._start(arenas)
+        obs = self._start(arenas)
+        self._last_obs[arenas] = obs[arenas]
+        return obs
 
     def _start(self, arenas: np.ndarray) -> np.ndarray:
         estimate = self._estimated_positions()
@@ -280,29 +290,32 @@ class BatchedSwarmSearch:
         ``commands`` (A, N, 3) as the template's action space says (clipped).
         Returns observations (A, N, obs) float32, rewards (A, N) float32, and
         per arena ``done`` (A,) (target found, time up or every robot failed)
-        and ``time_limit`` (A,) (done because time ran out). A done arena stays
-        as it ended until :meth:`reset_arenas`.
+        and ``time_limit`` (A,) (done because time ran out). An ended arena is
+        held as it ended until :meth:`reset_arenas`: its robots brake to a stop,
+        and it reports the same observations, zero rewards and ``done`` again.
         """
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         commands = self.clip_commands(commands)
         world, t, A, N = self.world, self.template, self.n_arenas, self.n_robots
+        held = self.done.copy()  # ended arenas wait for reset_arenas, as they ended
+        live = ~held
         if self.has_faults:
             time_next = (self.steps + 1) * self.control_dt
-            for a, injector in enumerate(self.faults):
-                injector.step(float(time_next[a]), self.last_ir[a])
+            for a in np.flatnonzero(live):
+                self.faults[a].step(float(time_next[a]), self.last_ir[a])
             self._fault_state()
         world.drive.current_scale = self.current_scale
         stopped = self.dropped
-        commands[stopped] = 0.0  # a dropped robot's drive holds still
+        commands[stopped | held[:, None]] = 0.0  # a dropped robot's drive holds still
         energy_before = world.drive_state.energy.copy()
         contacts_before = world.contacts.static_events + world.contacts.robot_events
         prev_xy = world.poses[:, :2].copy()
         world.step(commands.reshape(A * N, 3), voltages=self.voltages)
-        self.steps += 1
+        self.steps += live
 
         moved = world.poses[:, :2] - prev_xy
-        self.path_length += np.hypot(moved[:, 0], moved[:, 1]).reshape(A, N)
+        self.path_length += np.hypot(moved[:, 0], moved[:, 1]).reshape(A, N) * live[:, None]
         self.drift += self.drift_velocity * self.control_dt
         estimate = self._estimated_positions()
         previous_fitness = self.fitness
@@ -312,7 +325,7 @@ class BatchedSwarmSearch:
         true_xy = world.poses[:, :2].reshape(A, N, 2) - self.targets[:, None, :]
         reached = ((np.hypot(true_xy[..., 0], true_xy[..., 1]) <= self.target_radius[:, None])
                    & ~stopped)
-        newly_found = reached.any(axis=1) & ~self.found
+        newly_found = reached.any(axis=1) & ~self.found & live
         self.found |= newly_found
         self.found_time = np.where(newly_found, self.steps * self.control_dt, self.found_time)
         self.finder = np.where(newly_found, np.argmax(reached, axis=1), self.finder)
@@ -323,17 +336,27 @@ class BatchedSwarmSearch:
         reward = step_rewards(t.reward_weights, previous_fitness, self.fitness, collisions,
                               energy, newly_found[:, None])
         obs = self._observations(estimate)
-        time_limit = (self.steps >= self.max_steps) & ~self.found
+        self.time_limit |= live & (self.steps >= self.max_steps) & ~self.found
         dying = stopped & self.alive
         self.alive &= ~stopped
         obs[~self.alive] = 0.0
-        reward = np.where(self.alive | dying, reward, 0.0)
-        done = self.found | time_limit | ~self.alive.any(axis=1)
-        return obs, reward.astype(np.float32), done, time_limit
+        reward = np.where((self.alive | dying) & live[:, None], reward, 0.0)
+        obs[held] = self._last_obs[held]
+        self._last_obs = obs
+        newly_done = live & (self.found | self.time_limit | ~self.alive.any(axis=1))
+        for a in np.flatnonzero(newly_done).tolist():  # the figures as the episode ended
+            self._final_metrics[a] = self.episode_metrics(a)
+        self.done |= newly_done
+        return obs.copy(), reward.astype(np.float32), self.done.copy(), self.time_limit.copy()
 
     # ------------------------------------------------------------------ metrics
     def episode_metrics(self, a: int) -> dict[str, Any]:
-        """The episode figures of arena ``a`` (as SwarmSearchEnv.episode_metrics)."""
+        """The episode figures of arena ``a`` (as SwarmSearchEnv.episode_metrics).
+
+        For an ended arena, the figures as it ended (it is held until reset).
+        """
+        if a in self._final_metrics:
+            return self._final_metrics[a]
         world = self.world
         rows = slice(int(world.arena_first[a]), int(world.arena_first[a + 1]))
         found = bool(self.found[a])

@@ -75,9 +75,18 @@ class Comms:
         self.lost = np.where(where, 0, self.lost)
         for value, _position, _linked in self._queue:  # nothing in flight survives a restart
             np.copyto(value, np.inf, where=rows)
-        if arenas is None:
+        if arenas is None or where.all():
+            # the queue holds delay_steps messages in flight, from the start: the first
+            # report is heard delay_steps steps after the reset
             self._queue.clear()
+            for _ in range(self.spec.delay_steps):
+                self._queue.append(self._nothing())
         self.update(positions, fitness, linked, rng, link_loss, arenas=where)
+
+    def _nothing(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A message slot that carries nothing to anyone."""
+        shape = self.batch_shape + (self.n,)
+        return np.full(shape, np.inf), np.zeros(shape + (2,)), np.zeros(shape, bool)
 
     def _delivered(self, shape: tuple[int, ...], rng: np.random.Generator,
                    link_loss: np.ndarray | None = None) -> np.ndarray:
@@ -119,10 +128,20 @@ class Comms:
         else:
             told_value, told_position = self._via_neighbours(positions, linked, rng)
 
-        self._queue.append((told_value, told_position, linked.copy()))
-        if len(self._queue) <= self.spec.delay_steps:
+        if arenas is None or np.all(arenas):
+            self._queue.append((told_value, told_position, linked.copy()))
+            value, position, was_linked = self._queue.popleft()
+        elif self._queue:
+            # some arenas restart while the others are mid-episode: the others' messages
+            # stay where they are; the restarted ones' first report takes the newest slot
+            rows = np.asarray(arenas, bool)[..., None]
+            newest_value, newest_position, newest_linked = self._queue[-1]
+            np.copyto(newest_value, told_value, where=rows)
+            np.copyto(newest_position, told_position, where=rows[..., None])
+            np.copyto(newest_linked, linked, where=rows)
             return
-        value, position, was_linked = self._queue.popleft()
+        else:  # no delay: heard at once (the other arenas send nothing now)
+            value, position, was_linked = told_value, told_position, linked
         take = was_linked & (value < self.known_best_value)
         self.known_best_value = np.where(take, value, self.known_best_value)
         self.known_best_position = np.where(take[..., None], position, self.known_best_position)

@@ -425,14 +425,16 @@ def make_vec_env(
     pool = None
     if layout_pool > 0 and options.get("randomize_layout"):
         options["randomize_layout"] = False
+    first = SwarmSearchEnv(scenarios[0], **options)
     can_batch = (len(scenarios) == 1 and options["dead_agents"] == "keep"
-                 and not options.get("real_robots") and options.get("render_mode") is None)
+                 and not first.real_indices and options.get("render_mode") is None)
     if batched and not can_batch:
         raise ValueError("batched=True needs one scenario, dead_agents='keep', no real robots "
                          "and no render_mode")
     use_batch = can_batch if batched is None else batched
     n_envs = 1 if use_batch else n_arenas
-    envs = [SwarmSearchEnv(scenarios[j % len(scenarios)], **options) for j in range(n_envs)]
+    envs = [first] + [SwarmSearchEnv(scenarios[j % len(scenarios)], **options)
+                      for j in range(1, n_envs)]
     if layout_pool > 0 and env_options.get("randomize_layout"):
         pool = LayoutPool(layout_pool, envs[0].n_robots, envs[0].max_time, seed=seed)
     venv: SwarmVecEnv | BatchedVecEnv

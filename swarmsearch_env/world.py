@@ -46,8 +46,9 @@ ARENA_GAP = 1.0  # m of empty space between the walls of neighbouring arenas
 
 _ROBOT_TYPE = 1
 _STATIC_TYPE = 2
+_REAL_TYPE = 3  # robots of kind "real": kinematic bodies
 _ARBITER_FIELDS = (pmb.ArbiterFields.BODY_A_ID | pmb.ArbiterFields.BODY_B_ID
-                   | pmb.ArbiterFields.IS_FIRST_CONTACT)
+                   | pmb.ArbiterFields.IS_FIRST_CONTACT | pmb.ArbiterFields.CONTACT_COUNT)
 
 _READ_FIELDS = pmb.BodyFields.ANGLE | pmb.BodyFields.VELOCITY | pmb.BodyFields.ANGULAR_VELOCITY
 _STATE_FIELDS = pmb.BodyFields.POSITION | _READ_FIELDS
@@ -81,21 +82,27 @@ _STATE_COLUMNS = _batch_columns(_STATE_FIELDS, ("x", "y", "phi", "vx", "vy", "om
 
 
 def _arbiter_columns() -> np.ndarray:
-    """Columns [body a id, body b id, is first contact] of a batch arbiter read, probed."""
+    """Columns [body a id, body b id, first contact, contact count] of a batch arbiter read.
+
+    Probed, as for the bodies: a box resting on a static box makes one arbiter
+    with two contact points in its first step.
+    """
     space = pymunk.Space()
     body = pymunk.Body(1.0, 1.0)
-    space.add(body, pymunk.Circle(body, 0.5),
-              pymunk.Poly(space.static_body, [(-1, -1), (1, -1), (1, -0.4), (-1, -0.4)]))
+    body.position = (0.0, 0.0)
+    space.add(body, pymunk.Poly.create_box(body, (1.0, 1.0)),
+              pymunk.Poly(space.static_body, [(-2, -2), (2, -2), (2, -0.49), (-2, -0.49)]))
     space.step(0.01)
     buffer = pmb.Buffer()
     pmb.get_space_arbiters(space, _ARBITER_FIELDS, buffer)
-    row = np.frombuffer(buffer.int_buf(), dtype=np.uintp)
+    row = [int(v) for v in np.frombuffer(buffer.int_buf(), dtype=np.uintp)]
     ids = {body.id, space.static_body.id}
-    id_columns = [k for k in range(3) if int(row[k]) in ids]
-    (first,) = [k for k in range(3) if k not in id_columns]
-    if row.size != 3 or len(id_columns) != 2 or row[first] != 1:
-        raise RuntimeError(f"unexpected pymunk arbiter batch layout: {row.tolist()}")
-    return np.array(id_columns + [first], dtype=np.intp)
+    id_columns = [k for k in range(len(row)) if row[k] in ids]
+    rest = [k for k in range(len(row)) if k not in id_columns]
+    if len(row) != 4 or len(id_columns) != 2 or sorted(row[k] for k in rest) != [1, 2]:
+        raise RuntimeError(f"unexpected pymunk arbiter batch layout: {row}")
+    first, count = sorted(rest, key=lambda k: row[k])
+    return np.array(id_columns + [first, count], dtype=np.intp)
 
 
 _ARBITER_COLUMNS = _arbiter_columns()
@@ -103,16 +110,22 @@ _ARBITER_COLUMNS = _arbiter_columns()
 
 def _count_contacts(ints, columns, sorted_ids, robot_of_sorted, static_events, robot_events,
                     touching, touched):  # pragma: no cover - compiled
-    """Contact bookkeeping from one batch read of the Space's active arbiters.
+    """Contact bookkeeping from one batch read of the Space's arbiters.
 
-    ``ints`` holds (body a id, body b id, first contact) per arbiter; a body
-    that is not a robot is the static body (walls and obstacles).
+    ``ints`` holds (body a id, body b id, first contact, contact count) per
+    arbiter; a body that is not a robot is the static body (walls, obstacles).
+    Cached arbiters of shapes that no longer touch (count 0) are skipped, and
+    so are those of two bodies of infinite mass (a real robot against a wall
+    or another real robot), which pymunk does not solve: the World counts
+    those with callbacks.
     """
     touching[:] = 0
     n_ids = sorted_ids.shape[0]
     pair = np.empty(2, np.int64)
-    for k in range(ints.shape[0] // 3):
-        row = ints[3 * k: 3 * k + 3]
+    for k in range(ints.shape[0] // 4):
+        row = ints[4 * k: 4 * k + 4]
+        if row[columns[3]] == 0:
+            continue
         first = row[columns[2]] != 0
         robots = 0
         for side in range(2):
@@ -135,19 +148,18 @@ def _count_contacts(ints, columns, sorted_ids, robot_of_sorted, static_events, r
 def _count_contacts_numpy(ints, columns, sorted_ids, robot_of_sorted, static_events,
                           robot_events, touching, touched) -> None:
     """The same bookkeeping as ``_count_contacts``, in numpy (when numba is missing)."""
-    rows = ints.reshape(-1, 3)
-    touching[:] = 0
-    if not rows.shape[0]:
-        return
+    rows = ints.reshape(-1, 4)
+    rows = rows[rows[:, columns[3]] != 0]
     index = []
     for side in range(2):
         key = rows[:, columns[side]]
-        j = np.minimum(np.searchsorted(sorted_ids, key), sorted_ids.size - 1)
+        j = np.minimum(np.searchsorted(sorted_ids, key), max(sorted_ids.size - 1, 0))
         index.append(np.where(sorted_ids[j] == key, robot_of_sorted[j], -1))
     a, b = index
     first = rows[:, columns[2]] != 0
     both = (a >= 0) & (b >= 0)
     n = touching.size
+    touching[:] = 0
     for side in (a, b):
         mine = side >= 0
         touching += np.bincount(side[mine], minlength=n)
@@ -255,28 +267,57 @@ class World:
         for a in range(self.n_arenas):
             self._add_statics(a, self.scenarios[a])
 
-        self.bodies: list[pymunk.Body] = []
-        for i, p in enumerate(self.params):
-            if self.external[i]:
-                body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            else:
-                body = pymunk.Body(
-                    float(self.drive.body_mass[i]), float(self.drive.body_inertia[i])
-                )
-            shape = pymunk.Circle(body, p.body_radius)
-            shape.friction = ROBOT_FRICTION
-            shape.elasticity = 0.0
-            shape.collision_type = _ROBOT_TYPE
-            self.bodies.append(body)
-            self._place_body(body, self._spec_pose(i) + np.r_[self.offsets[i], 0.0])
-            space.add(body, shape)
+        self.bodies: list[pymunk.Body] = [self._add_robot(i) for i in range(self.n_robots)]
 
         n = self.n_robots
         self.contacts = Contacts(
-            np.zeros(n, int), np.zeros(n, int), np.zeros(n, int), np.zeros(n, bool)
+            np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
+            np.zeros(n, bool)
         )
+        # pymunk does not solve contacts of two infinite masses (a real robot, kinematic,
+        # against a wall or another real robot): their arbiters have no contact points,
+        # so those few contacts are counted by callbacks
+        self._rigid_touching = np.zeros(n, np.int64) if self.external.any() else None
+        space.on_collision(_REAL_TYPE, _STATIC_TYPE, begin=self._begin_rigid,
+                           separate=self._separate_rigid)
+        space.on_collision(_REAL_TYPE, _REAL_TYPE, begin=self._begin_rigid,
+                           separate=self._separate_rigid)
         self._buffer = pmb.Buffer()
         self._index_rows()
+
+    def _add_robot(self, i: int) -> pymunk.Body:
+        """A new body and shape for robot ``i`` at its start pose, at rest, in the Space."""
+        if self.external[i]:
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        else:
+            body = pymunk.Body(float(self.drive.body_mass[i]), float(self.drive.body_inertia[i]))
+        pose = self._spec_pose(i)
+        body.position = (float(pose[0] + self.offsets[i, 0]), float(pose[1] + self.offsets[i, 1]))
+        body.angle = float(pose[2])
+        shape = pymunk.Circle(body, self.params[i].body_radius)
+        shape.friction = ROBOT_FRICTION
+        shape.elasticity = 0.0
+        shape.collision_type = _REAL_TYPE if self.external[i] else _ROBOT_TYPE
+        shape.robot_index = i  # read back by the real robots' contact callbacks
+        self.space.add(body, shape)
+        return body
+
+    def _rigid_robots(self, arbiter: pymunk.Arbiter) -> list[int]:
+        return [s.robot_index for s in arbiter.shapes  # type: ignore[attr-defined]
+                if s.collision_type == _REAL_TYPE]
+
+    def _begin_rigid(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        robots = self._rigid_robots(arbiter)
+        events = self.contacts.robot_events if len(robots) == 2 else self.contacts.static_events
+        for i in robots:
+            self._rigid_touching[i] += 1
+            events[i] += 1
+            self.contacts.touched[i] = True
+
+    def _separate_rigid(self, arbiter: pymunk.Arbiter, space: pymunk.Space,
+                        data: object) -> None:
+        for i in self._rigid_robots(arbiter):
+            self._rigid_touching[i] = max(0, self._rigid_touching[i] - 1)
 
     def _spec_pose(self, i: int) -> np.ndarray:
         a = int(self.arena_of[i])
@@ -382,15 +423,6 @@ class World:
         )
         body.angular_velocity = dphi / self.control_dt
 
-    @staticmethod
-    def _place_body(body: pymunk.Body, pose: np.ndarray) -> None:
-        body.position = (float(pose[0]), float(pose[1]))
-        body.angle = float(pose[2])
-        body.velocity = (0.0, 0.0)
-        body.angular_velocity = 0.0
-        body.force = (0.0, 0.0)
-        body.torque = 0.0
-
     def reset_arena(self, a: int, scenario: Scenario | None = None) -> None:
         """Restart arena ``a`` in place: robots back at their start poses, at rest.
 
@@ -418,16 +450,16 @@ class World:
             scenarios[a] = scenario
             self.scenarios = tuple(scenarios)
             self.scenario = self.scenarios[0]
-        rows = range(self.arena_first[a], self.arena_first[a + 1])
-        for i in rows:
-            body = self.bodies[i]
-            shapes = list(body.shapes)
-            self.space.remove(body, *shapes)
-            self._place_body(body, self._spec_pose(i) + np.r_[self.offsets[i], 0.0])
-            self.space.add(body, *shapes)
+        # new bodies: pymunk keeps solver state (bias velocities, cached contacts) in a body
+        for i in range(self.arena_first[a], self.arena_first[a + 1]):
+            self.space.remove(self.bodies[i], *self.bodies[i].shapes)
+            self.bodies[i] = self._add_robot(i)
+            self._body_ids[i] = self.bodies[i].id
         sl = slice(self.arena_first[a], self.arena_first[a + 1])
         for name in ("touching", "static_events", "robot_events", "touched"):
             getattr(self.contacts, name)[sl] = 0
+        if self._rigid_touching is not None:
+            self._rigid_touching[sl] = 0
         state = self.drive_state
         for name in ("wheel_speed", "integrator", "current", "voltage", "slipping",
                      "slip_direction", "energy", "power"):
@@ -464,6 +496,8 @@ class World:
         count_contacts(np.frombuffer(buf.int_buf(), dtype=np.uintp), _ARBITER_COLUMNS,
                        self._sorted_ids, self._robot_of_sorted, c.static_events,
                        c.robot_events, c.touching, c.touched)
+        if self._rigid_touching is not None:  # real robots against walls and each other
+            c.touching += self._rigid_touching
 
     def _substeps_numpy(self, setpoints: np.ndarray | None, held_voltage: np.ndarray | None,
                         mask: np.ndarray) -> None:

@@ -30,6 +30,8 @@ SCENARIOS = {
     "paper-arena": get_scenario("paper-arena"),
     "neighbourhood-comms": dataclasses.replace(
         get_scenario("paper-arena"), comms=CommsSpec(mode="neighbourhood", comm_range=1.0)),
+    "delayed-lossy-comms": dataclasses.replace(
+        get_scenario("paper-arena"), comms=CommsSpec(mode="swarm", delay_steps=2)),
     "dropout-and-actuator": dataclasses.replace(get_scenario("paper-interaction-4"), faults=(
         FaultSpec(kind="dropout", robot="robot_2", time=3.0),
         FaultSpec(kind="actuator", robot="robot_1", time=1.0, params={"wheel": 2, "factor": 0.0}),
@@ -216,3 +218,89 @@ def test_batched_env_entry_point_runs_a_user_loop() -> None:
     assert ends == 8
     with pytest.raises(ValueError, match="dead_agents"):
         swarmsearch_env.batched_env("paper-arena", 2, dead_agents="remove")
+
+
+def delayed(delay: int) -> object:
+    return dataclasses.replace(get_scenario("paper-arena"),
+                               comms=CommsSpec(mode="swarm", delay_steps=delay))
+
+
+def test_comms_delay_holds_reports_for_delay_steps() -> None:
+    """A report reaches the others exactly delay_steps control steps after it is made."""
+    from swarmsearch_env.comms import Comms
+
+    spec = CommsSpec(mode="swarm", delay_steps=3)
+    comms = Comms(spec, 2)
+    rng = np.random.default_rng(0)
+    positions = np.array([[0.0, 0.0], [1.0, 0.0]])
+    linked = np.ones(2, bool)
+    comms.reset(positions, np.array([5.0, 6.0]), linked, rng)
+    heard = []
+    for step in range(6):
+        fitness = np.array([1.0, 6.0]) if step == 0 else np.array([9.0, 9.0])
+        comms.update(positions, fitness, linked, rng)
+        heard.append(comms.known_best_value[1])
+    # robot 1's own best is 6; the 5 reported at the reset (t = 0) is heard at t = 3,
+    # the 1 reported at t = 1 at t = 4
+    assert heard == [6.0, 6.0, 5.0, 1.0, 1.0, 1.0]
+    assert comms.known_best_value[0] == 1.0  # its own best needs no radio
+
+
+def test_restarting_one_arena_leaves_the_others_messages_in_flight() -> None:
+    template = SwarmSearchEnv(delayed(3), dead_agents="keep")
+    runs = []
+    for restart in (False, True):
+        batch = BatchedSwarmSearch(template, 2)
+        batch.reset(seed=0)
+        commands = np.tile([0.3, 0.1, 0.0], (2, 8, 1))
+        values = []
+        for step in range(10):
+            obs, *_ = batch.step(commands)
+            values.append(obs[0, :, 23].copy())  # arena 0's swarm best, as told
+            if restart and step == 4:
+                batch.reset_arenas(np.array([False, True]))
+        runs.append(np.stack(values))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_a_restarted_arena_with_delayed_comms_is_the_single_env() -> None:
+    env = SwarmSearchEnv(delayed(2), dead_agents="keep")
+    batch = BatchedSwarmSearch(SwarmSearchEnv(delayed(2), dead_agents="keep"), 2)
+    batch.reset(seed=0)
+    rng = np.random.default_rng(2)
+    for _ in range(7):
+        batch.step(rng.uniform(-1, 1, (2, 8, 3)) * env._high)
+    first = batch.reset_arenas(np.array([True, False]))
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(first[0], np.stack([obs[a] for a in env.possible_agents]))
+    for _ in range(20):
+        commands = rng.uniform(-1, 1, (2, 8, 3)) * env._high
+        obs_b, rew_b, _, _ = batch.step(commands)
+        obs0, rew0 = single_step(env, commands[0])
+        np.testing.assert_array_equal(obs_b[0], obs0)
+
+
+def test_an_ended_arena_is_held_until_it_is_restarted() -> None:
+    batch = BatchedSwarmSearch(SwarmSearchEnv("paper-arena", dead_agents="keep", max_time=0.5), 2)
+    batch.reset(seed=0)
+    commands = np.tile([0.5, 0.0, 0.0], (2, 8, 1))
+    for _ in range(5):
+        obs, rewards, done, time_limit = batch.step(commands)
+    assert done.all() and time_limit.all()
+    metrics = batch.episode_metrics(0)
+    for _ in range(3):
+        held, rewards, done, time_limit = batch.step(commands)
+        np.testing.assert_array_equal(held, obs)
+        assert np.all(rewards == 0.0) and done.all() and time_limit.all()
+    assert batch.episode_metrics(0) == metrics and metrics["time"] == pytest.approx(0.5)
+    batch.reset_arenas(np.array([True, False]))
+    _, _, done, _ = batch.step(commands)
+    assert done.tolist() == [False, True]
+
+
+def test_a_scenario_with_real_robots_falls_back_to_one_env_per_arena() -> None:
+    base = get_scenario("paper-arena")
+    robots = (dataclasses.replace(base.robots[0], kind="real", url="http://127.0.0.1:9"),
+              *base.robots[1:])
+    venv = make_vec_env(dataclasses.replace(base, robots=robots), 2)
+    assert type(venv).__name__ == "SwarmVecEnv"

@@ -232,3 +232,65 @@ def test_compiled_kernel_matches_the_numpy_reference(voltages, full_electrical) 
                                rtol=1e-8)
     np.testing.assert_allclose(worlds[0].drive_state.current, worlds[1].drive_state.current,
                                atol=1e-6)
+
+
+def test_bumper_releases_in_the_step_after_the_robot_leaves_the_wall() -> None:
+    """pymunk keeps a pair's arbiter a few substeps after it separates: not a contact."""
+    world = make_world([(1.0, 0.0, 0.0)])
+    run(world, [0.5, 0.0, 0.0], 25)
+    assert world.bumper[0] and world.contacts.touching[0] == 1
+    for _ in range(20):
+        run(world, [-0.3, 0.0, 0.0], 1)
+        if 1.5 - world.params[0].body_radius - world.poses[0, 0] > 1e-4:
+            break  # clear of the wall at the end of this step
+    run(world, [-0.3, 0.0, 0.0], 1)  # a whole step away from it
+    assert not world.bumper[0], "a contact that has ended still shows on the bumper"
+    assert world.contacts.touching[0] == 0 and world.contacts.static_events[0] == 1
+
+
+@pytest.mark.parametrize("compiled_counts", [True, False])
+def test_contacts_of_real_robots_are_counted(compiled_counts, monkeypatch) -> None:
+    """A real robot (kinematic) moved into a wall and into another real robot: both count."""
+    import swarmsearch_env.world as world_module
+
+    if not compiled_counts:
+        monkeypatch.setattr(world_module, "count_contacts", world_module._count_contacts_numpy)
+    robots = (RobotSpec(name="robot_1", pose=(1.0, 0.0, 0.0), kind="real", url="http://a"),
+              RobotSpec(name="robot_2", pose=(0.0, 1.0, 0.0), kind="real", url="http://b"),
+              RobotSpec(name="robot_3", pose=(0.0, -1.0, 0.0)))
+    world = World(Scenario(name="t", robots=robots))
+    for k in range(1, 12):  # robot_1 into the +x wall (x = 1.5) and past its surface
+        world.set_external_pose(0, (1.0 + 0.04 * k, 0.0, 0.0))
+        world.step(np.zeros((3, 3)))
+    assert world.contacts.static_events[0] == 1 and world.bumper[0]
+    for k in range(1, 12):  # robot_2 down onto robot_1's old place, now robot_1 is back
+        world.set_external_pose(0, (0.6, 0.0, 0.0))
+        world.set_external_pose(1, (0.6, 1.0 - 0.06 * k, 0.0))
+        world.step(np.zeros((3, 3)))
+    assert world.contacts.robot_events[:2].tolist() == [1, 1]
+    assert world.contacts.robot_events[2] == 0 and not world.bumper[2]
+
+
+@pytest.mark.parametrize("compiled_counts", [True, False])
+def test_contact_counting_skips_arbiters_without_contact_points(compiled_counts) -> None:
+    """A cached arbiter (count 0, kept after separation) is not a contact; a first one is."""
+    import swarmsearch_env.world as world_module
+
+    count = (world_module.count_contacts if compiled_counts
+             else world_module._count_contacts_numpy)
+    cols = world_module._ARBITER_COLUMNS
+    ids = np.array([100, 200, 300], dtype=np.uintp)  # robots 0, 1, 2; 999 is the static body
+
+    def row(a, b, first, n):
+        r = np.zeros(4, np.uintp)
+        r[cols] = [a, b, first, n]
+        return r
+
+    ints = np.concatenate([row(100, 999, 1, 1),   # robot 0 meets a wall
+                           row(200, 300, 0, 0),   # robots 1 and 2 have just separated
+                           row(300, 999, 0, 2)])  # robot 2 still on a wall (not new)
+    static, robot = np.zeros(3, np.int64), np.zeros(3, np.int64)
+    touching, touched = np.zeros(3, np.int64), np.zeros(3, bool)
+    count(ints, cols, ids, np.arange(3, dtype=np.int64), static, robot, touching, touched)
+    assert static.tolist() == [1, 0, 0] and robot.tolist() == [0, 0, 0]
+    assert touching.tolist() == [1, 0, 1] and touched.tolist() == [True, False, True]
