@@ -9,7 +9,8 @@ rate, median search time (a failed search counts as the 300 s time limit), mean
 energy drawn (J, all robots) and mean collisions. PPO acts deterministically
 (the mean action); ``--sampled`` adds a row for PPO sampling its actions, and
 ``--capped 0.5`` one for PPO with its speed capped as the hand-written
-policies' (which drive at most 0.5 m/s; PPO may use the robot's 1 m/s).
+policies' (which drive at most 0.5 m/s; PPO may use the robot's 1 m/s), and
+``--shielded`` one for PPO under mechanical PSO's avoidance layer (0.5 m/s).
 
 Writes ``--out``/episodes.jsonl (one line per episode), summary.json and
 table.md (the README table, with the training budget from the model's
@@ -45,6 +46,8 @@ def policy_factory(name: str, model: Path, max_speed: float) -> Any:
         return lambda env: load_sb3_policy(model, env)
     if name == "ppo-sampled":
         return lambda env: load_sb3_policy(model, env, deterministic=False)
+    if name == "ppo-shielded":
+        return lambda env: load_sb3_policy(model, env, shielded=True)
     if name == "ppo-capped":
         return lambda env: load_sb3_policy(model, env, max_speed=max_speed)
     return lambda env: make_policy(name, env)
@@ -82,6 +85,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=20, help="per policy and scenario")
     parser.add_argument("--policies", nargs="+", default=["ppo", *HAND_WRITTEN])
     parser.add_argument("--sampled", action="store_true", help="also PPO sampling its actions")
+    parser.add_argument("--shielded", action="store_true",
+                        help="also PPO under mechanical PSO's avoidance layer (0.5 m/s)")
     parser.add_argument("--capped", type=float, default=None, metavar="M_S",
                         help="also PPO with its linear speed capped at M_S (e.g. 0.5, the "
                         "hand-written policies' cap)")
@@ -92,7 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     model = Path(args.model)
     policies = list(args.policies) + (["ppo-sampled"] if args.sampled else []) + (
-        ["ppo-capped"] if args.capped is not None else [])
+        ["ppo-capped"] if args.capped is not None else []) + (
+        ["ppo-shielded"] if args.shielded else [])
     if any(p.startswith("ppo") for p in policies) and not model.exists():
         print(f"evaluate: no model at {model}; train one with baselines/train_ppo.py",
               file=sys.stderr)

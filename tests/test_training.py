@@ -109,3 +109,36 @@ def test_summarise_counts_failures_at_the_time_limit() -> None:
     s = summarise(results, max_time=300.0)
     assert s["success_rate"] == 0.5 and s["median_search_time"] == 155.0
     assert s["mean_energy"] == 2.0 and s["mean_collisions"] == 1.0
+
+
+class FullSpeedAhead:
+    """A stand-in SB3 model that always asks for full speed along the body's +x axis."""
+
+    def __init__(self, obs_size: int) -> None:
+        import gymnasium
+
+        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (obs_size,), np.float32)
+        self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def predict(self, obs, deterministic=True):
+        actions = np.zeros((len(obs), 3), np.float32)
+        actions[:, 0] = 1.0
+        return actions, None
+
+
+def test_the_shield_keeps_a_learned_policy_off_the_walls() -> None:
+    from swarmsearch_env import SwarmSearchEnv
+    from swarmsearch_env.experiments import run_episode
+    from swarmsearch_env.policies.sb3 import SB3Policy, ShieldedPolicy
+    from swarmsearch_env.scenario import RobotSpec, Scenario
+
+    scenario = Scenario(name="wall-ahead", robots=(RobotSpec("robot_1", (0.5, 0.0, 0.0)),))
+    results = {}
+    for shielded in (False, True):
+        env = SwarmSearchEnv(scenario, max_time=6.0)
+        learned = SB3Policy(FullSpeedAhead(env.obs_size), env)
+        policy = ShieldedPolicy(learned, env) if shielded else learned
+        results[shielded] = run_episode(env, policy, seed=0).metrics
+    assert results[False]["collisions_total"] >= 1  # straight into the +x wall
+    assert results[True]["collisions_total"] == 0
+    assert results[True]["path_length"]["robot_1"] > 0.5  # it did drive, then stopped short

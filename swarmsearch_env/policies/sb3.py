@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .base import Policy
+from .base import MotionConfig, ObservationBatch, Policy, SwarmPolicy
 
 ALGORITHMS = ("ppo", "a2c", "sac", "td3")
 
@@ -73,9 +73,47 @@ class SB3Policy(Policy):
         return {a: actions[k].astype(np.float32) for k, a in enumerate(agents)}
 
 
+class ShieldedPolicy(SwarmPolicy):
+    """A learned policy under the hand-written policies' avoidance layer (a safety shield).
+
+    The model proposes each robot's velocity; as for mechanical PSO, it is then
+    capped (``motion.max_speed``, ``max_accel``), made safe by the avoidance
+    layer (:mod:`.avoidance`, which has priority) and sent with the heading
+    control of :class:`~.base.SwarmPolicy`; the model's own turn rate is not used.
+    """
+
+    name: ClassVar[str] = "ppo-shielded"
+
+    def __init__(self, learned: SB3Policy, env: Any, motion: MotionConfig | None = None) -> None:
+        super().__init__(env, MotionConfig() if motion is None else motion)
+        self.learned = learned
+        self._proposed: dict[str, np.ndarray] = {}
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.learned.reset(seed)
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        self._proposed = self.learned.act(observations)
+        return super().act(observations)
+
+    def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
+        """The model's body-frame (vx, vy), turned into the arena frame."""
+        if not batch.agents:
+            return np.zeros((0, 2))
+        body = np.stack([self._proposed[a][:2] for a in batch.agents]).astype(float)
+        c, s = np.cos(batch.heading), np.sin(batch.heading)
+        return np.column_stack([c * body[:, 0] - s * body[:, 1], s * body[:, 0] + c * body[:, 1]])
+
+
 def load_sb3_policy(path: str | Path, env: Any, *, algo: str = "ppo",
-                    deterministic: bool = True, max_speed: float | None = None) -> SB3Policy:
-    """Load an SB3 model file (``model.zip``) as a :class:`SB3Policy` for ``env`` (on CPU)."""
+                    deterministic: bool = True, max_speed: float | None = None,
+                    shielded: bool = False) -> SB3Policy | ShieldedPolicy:
+    """Load an SB3 model file (``model.zip``) as a :class:`SB3Policy` for ``env`` (on CPU).
+
+    ``shielded=True`` puts it under the avoidance layer (:class:`ShieldedPolicy`,
+    capped at ``max_speed`` or the hand-written policies' 0.5 m/s).
+    """
     import stable_baselines3 as sb3
 
     path = Path(path)
@@ -84,6 +122,12 @@ def load_sb3_policy(path: str | Path, env: Any, *, algo: str = "ppo",
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; known: {list(ALGORITHMS)}")
     model = getattr(sb3, algo.upper()).load(str(path), device="cpu")
+    if shielded:
+        learned = SB3Policy(model, env, deterministic=deterministic)
+        motion = MotionConfig() if max_speed is None else MotionConfig(max_speed=max_speed)
+        shield = ShieldedPolicy(learned, env, motion)
+        shield.name = f"{algo}-shielded"  # type: ignore[misc]
+        return shield
     policy = SB3Policy(model, env, deterministic=deterministic, max_speed=max_speed)
     policy.name = algo  # type: ignore[misc]  # "ppo", as in the results tables
     return policy
