@@ -260,13 +260,8 @@ def _nearest(positions, velocities, present, comm_range, out):  # pragma: no cov
 _nearest_kernel = njit(cache=True, nogil=True)(_nearest) if njit is not None else None
 
 
-def nearest_neighbours_numpy(
-    positions: np.ndarray,
-    velocities: np.ndarray,
-    present: np.ndarray,
-    k: int,
-    comm_range: float,
-) -> np.ndarray:
+def nearest_neighbours_numpy(positions: np.ndarray, velocities: np.ndarray,
+                             present: np.ndarray, k: int, comm_range: float) -> np.ndarray:
     """:func:`nearest_neighbours` in numpy (the reference, and the fallback without numba)."""
     n = positions.shape[-2]
     batch = positions.shape[:-2]

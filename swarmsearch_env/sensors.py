@@ -682,15 +682,10 @@ class IRSensors:
             return volts_to_distance(volts, self.spec)
         return np.maximum(dist, self.spec.min_range, out=dist)
 
-    def _read_arenas_numpy(
-        self,
-        poses: np.ndarray,
-        arena_first: np.ndarray,
-        geometry: ArenaGeometry,
-        radii: np.ndarray,
-        rng: np.random.Generator | None = None,
-        clip: bool = True,
-    ) -> np.ndarray:
+    def _read_arenas_numpy(self, poses: np.ndarray, arena_first: np.ndarray,
+                           geometry: ArenaGeometry, radii: np.ndarray,
+                           rng: np.random.Generator | None = None,
+                           clip: bool = True) -> np.ndarray:
         """read_arenas by one numpy ``read`` per arena (the reference, and the fallback).
 
         ``clip=False`` (with rng None): the raw distances min(hit, max_range), unclipped.
