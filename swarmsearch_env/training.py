@@ -80,15 +80,24 @@ class TrainConfig:
     ent_coef: float = 0.0
     net_arch: tuple[int, ...] = (128, 128)
     normalize_reward: bool = True
+    # train under mechanical PSO's avoidance layer (policies.sb3.shielded_vec_env); the
+    # model then acts as ShieldedPolicy (load_sb3_policy(..., shielded=True))
+    shield: bool = False
 
 
-def make_training_env(config: TrainConfig) -> BatchedVecEnv | SwarmVecEnv:
+def make_training_env(config: TrainConfig) -> Any:
     """The training VecEnv of ``config`` (seeded; "random" draws a layout every reset)."""
     randomize = config.scenario == "random"
-    return make_vec_env(config.scenario, config.arenas, seed=config.seed,
-                        n_robots=config.n_robots, max_time=config.max_time,
-                        randomize_layout=randomize, reward_weights=config.reward_weights,
-                        layout_pool=config.layout_pool if randomize else 0)
+    venv: BatchedVecEnv | SwarmVecEnv = make_vec_env(
+        config.scenario, config.arenas, seed=config.seed, n_robots=config.n_robots,
+        max_time=config.max_time, randomize_layout=randomize,
+        reward_weights=config.reward_weights, layout_pool=config.layout_pool if randomize else 0)
+    if not config.shield:
+        return venv
+    from .policies.sb3 import shielded_vec_env
+
+    template = venv.template if isinstance(venv, BatchedVecEnv) else venv.envs[0]
+    return shielded_vec_env(venv, template)
 
 
 def make_eval_env(scenario: str, index: int, n_robots: int, max_time: float) -> SwarmSearchEnv:
@@ -184,15 +193,18 @@ class SwarmEvalCallback(BaseCallback):
         return True
 
     def run_evaluation(self) -> dict[str, Any]:
-        from .policies.sb3 import SB3Policy
+        from .policies.sb3 import SB3Policy, ShieldedPolicy
 
         cfg = self.config
         record: dict[str, Any] = {"timesteps": self.num_timesteps,
                                   "wall_time": time.perf_counter() - self.start}
         rates, medians = [], []
         for scenario in cfg.eval_scenarios:
-            results = evaluate(lambda env: SB3Policy(self.model, env), scenario,
-                               cfg.eval_episodes, cfg.n_robots, cfg.max_time)
+            def policy(env: SwarmSearchEnv) -> Any:
+                learned = SB3Policy(self.model, env)
+                return ShieldedPolicy(learned, env) if cfg.shield else learned
+
+            results = evaluate(policy, scenario, cfg.eval_episodes, cfg.n_robots, cfg.max_time)
             summary = summarise(results, cfg.max_time)
             record[scenario] = summary
             rates.append(summary["success_rate"])
@@ -307,6 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gamma", type=float, default=d.gamma)
     p.add_argument("--ent-coef", type=float, default=d.ent_coef)
     p.add_argument("--net-arch", type=int, nargs="+", default=list(d.net_arch))
+    p.add_argument("--shield", action="store_true",
+                   help="train under mechanical PSO's avoidance layer (act with --shielded)")
     w = d.reward_weights
     for name in ("improvement", "found", "time", "collision", "energy"):
         p.add_argument(f"--reward-{name}", type=float, default=getattr(w, name),
@@ -331,6 +345,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         threads=args.threads, progress=not args.no_progress, n_steps=args.n_steps,
         batch_size=args.batch_size, n_epochs=args.n_epochs, learning_rate=args.learning_rate,
         gamma=args.gamma, ent_coef=args.ent_coef, net_arch=tuple(args.net_arch),
+        shield=args.shield,
         reward_weights=RewardWeights(
             improvement=args.reward_improvement, found=args.reward_found,
             time=args.reward_time, collision=args.reward_collision, energy=args.reward_energy))

@@ -142,3 +142,42 @@ def test_the_shield_keeps_a_learned_policy_off_the_walls() -> None:
     assert results[False]["collisions_total"] >= 1  # straight into the +x wall
     assert results[True]["collisions_total"] == 0
     assert results[True]["path_length"]["robot_1"] > 0.5  # it did drive, then stopped short
+
+
+def test_training_under_the_shield_keeps_full_speed_off_the_walls() -> None:
+    """The shield wrapper of the training VecEnv: a learner's full speed ahead never hits."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from swarmsearch_env.policies.sb3 import shielded_vec_env
+    from swarmsearch_env.scenario import FieldSpec, RobotSpec, Scenario
+
+    scenario = Scenario(name="walls-ahead", field=FieldSpec(target=(-1.2, -1.2)),
+                        robots=(RobotSpec("robot_1", (0.5, 0.0, 0.0)),
+                                RobotSpec("robot_2", (-0.5, 0.5, 3.1416))))
+    inner = make_vec_env(scenario, 2, seed=0, max_time=3.0)
+    venv = VecMonitor(shielded_vec_env(inner, inner.template))
+    venv.reset()
+    ahead = np.tile(np.float32([1.0, 0.0, 0.0]), (venv.num_envs, 1))
+    ended = []
+    for _ in range(45):  # past the 3 s limit: auto-reset, and the shield's state restarts
+        _, _, dones, infos = venv.step(ahead)
+        ended += [info["metrics"] for info in infos if "metrics" in info]
+    assert len(ended) == 4
+    assert all(m["collisions_total"] == 0 for m in ended)
+    assert all(m["path_length"]["robot_1"] > 0.5 for m in ended)
+    raw = make_vec_env(scenario, 2, seed=0, max_time=3.0)
+    raw.reset()
+    for _ in range(30):
+        _, _, _, infos = raw.step(ahead)
+    assert all(info["metrics"]["collisions_total"] >= 2 for info in infos)
+
+
+def test_avoidance_restarts_only_the_robots_it_is_told() -> None:
+    from swarmsearch_env.policies import AvoidanceConfig, ObstacleAvoidance
+
+    avoidance = ObstacleAvoidance(AvoidanceConfig(), 3, np.full(3, 0.185))
+    avoidance.follow_until[:] = 5.0
+    avoidance.seen[:] = True
+    avoidance.reset(np.array([1]))
+    assert avoidance.follow_until.tolist() == [5.0, -np.inf, 5.0]
+    assert avoidance.seen[0].all() and not avoidance.seen[1].any() and avoidance.seen[2].all()

@@ -214,7 +214,17 @@ class ObstacleAvoidance:
         self.free_volts = float(distance_to_volts(np.asarray(config.ir_max_range), self.ir_spec))
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Forget everything (or, with ``rows``, only what those robots remember)."""
+        if rows is not None:
+            keep = np.ones(self.n, dtype=bool)
+            keep[np.asarray(rows, dtype=int)] = False
+            saved = {name: value for name, value in vars(self).items()
+                     if isinstance(value, np.ndarray) and value.shape[:1] == (self.n,)}
+            self.reset()
+            for name, value in saved.items():
+                getattr(self, name)[keep] = value[keep]
+            return
         k, t = 2 * self.config.n_sensors, self.memory_steps  # ray hits + points between rays
         self.points = np.zeros((self.n, t, k, 2))  # remembered hit points, arena frame
         self.seen = np.zeros((self.n, t, k), dtype=bool)

@@ -170,6 +170,15 @@ class SwarmPolicy(Policy):
         self.reset_search()
         self._was_reset = True
 
+    def reset_robots(self, rows: np.ndarray) -> None:
+        """Start robots ``rows`` afresh (their arenas restarted; the others go on)."""
+        rows = np.asarray(rows, dtype=int)
+        self.last_desired[rows] = 0.0
+        self.last_command[rows] = 0.0
+        self.heading_ref[rows] = 0.0
+        self.started[rows] = False
+        self.avoidance.reset(rows)
+
     def reset_search(self) -> None:
         """Reset the search layer's own state (override)."""
 

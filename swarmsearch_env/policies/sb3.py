@@ -84,7 +84,7 @@ class ShieldedPolicy(SwarmPolicy):
 
     name: ClassVar[str] = "ppo-shielded"
 
-    def __init__(self, learned: SB3Policy, env: Any, motion: MotionConfig | None = None) -> None:
+    def __init__(self, learned: Policy, env: Any, motion: MotionConfig | None = None) -> None:
         super().__init__(env, MotionConfig() if motion is None else motion)
         self.learned = learned
         self._proposed: dict[str, np.ndarray] = {}
@@ -104,6 +104,85 @@ class ShieldedPolicy(SwarmPolicy):
         body = np.stack([self._proposed[a][:2] for a in batch.agents]).astype(float)
         c, s = np.cos(batch.heading), np.sin(batch.heading)
         return np.column_stack([c * body[:, 0] - s * body[:, 1], s * body[:, 0] + c * body[:, 1]])
+
+
+class _Proposals(Policy):
+    """The actions a learner proposed this step, handed to the shield as a policy's."""
+
+    def __init__(self) -> None:
+        self.proposed: dict[str, np.ndarray] = {}
+
+    def reset(self, seed: int | None = None) -> None:
+        self.proposed = {}
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {a: self.proposed[a] for a in observations}
+
+
+class _SlotView:
+    """An env-like view of a VecEnv's slots as robots, enough for a SwarmPolicy."""
+
+    def __init__(self, template: Any, n_slots: int) -> None:
+        robots = list(template.possible_agents)
+        self.possible_agents = [f"slot_{j}" for j in range(n_slots)]
+        self.layout = template.layout
+        self.control_dt = template.control_dt
+        self.obs_size = template.obs_size
+        self.robot_params = {s: template.robot_params[robots[j % len(robots)]]
+                             for j, s in enumerate(self.possible_agents)}
+        self._spaces = {s: template.action_space(robots[j % len(robots)])
+                        for j, s in enumerate(self.possible_agents)}
+
+    def action_space(self, agent: str) -> Any:
+        return self._spaces[agent]
+
+
+def shielded_vec_env(venv: Any, template: Any, motion: MotionConfig | None = None) -> Any:
+    """``venv`` (normalised actions) with every slot's action passed through the shield.
+
+    Training a policy this way makes the avoidance layer part of the world it
+    learns in, as :class:`ShieldedPolicy` is where it acts; the learner's turn
+    rate is ignored (the shield steers the heading).
+    """
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    from ..vector import action_limits, scale_actions
+
+    class ShieldedVecEnv(VecEnvWrapper):
+        def __init__(self) -> None:
+            super().__init__(venv)
+            self.view = _SlotView(template, venv.num_envs)
+            self.proposals = _Proposals()
+            self.shield = ShieldedPolicy(self.proposals, self.view, motion)
+            self.limits = action_limits(template)
+            self.names = self.view.possible_agents
+            self.obs = np.zeros((venv.num_envs, template.obs_size), np.float32)
+
+        def reset(self) -> np.ndarray:
+            self.obs = self.venv.reset()
+            self.shield.reset(None)
+            return self.obs
+
+        def step_async(self, actions: np.ndarray) -> None:
+            commands = scale_actions(np.asarray(actions, np.float64).reshape(-1, 3), self.limits)
+            mask = getattr(self.venv, "active", None)  # our VecEnvs mask failed robots' slots
+            active = np.flatnonzero(np.ones(len(commands), bool) if mask is None else mask)
+            names = [self.names[j] for j in active]
+            self.proposals.proposed = {a: commands[j] for a, j in zip(names, active, strict=True)}
+            safe = self.shield.act({a: self.obs[j] for a, j in zip(names, active, strict=True)})
+            out = np.zeros_like(commands)
+            for a, j in zip(names, active, strict=True):
+                out[j] = safe[a]
+            self.venv.step_async((out / self.limits).astype(np.float32))
+
+        def step_wait(self) -> Any:
+            obs, rewards, dones, infos = self.venv.step_wait()
+            if dones.any():
+                self.shield.reset_robots(np.flatnonzero(dones))
+            self.obs = obs
+            return obs, rewards, dones, infos
+
+    return ShieldedVecEnv()
 
 
 def load_sb3_policy(path: str | Path, env: Any, *, algo: str = "ppo",
