@@ -46,6 +46,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     policy_options = {}
     if args.max_speed is not None:
         policy_options["max_speed"] = args.max_speed
+    if args.shielded:
+        if not args.policy.partition(":")[1]:
+            raise SystemExit("--shielded goes with a learned policy (--policy ppo:PATH)")
+        policy_options["shielded"] = True
     result = run_and_report(args.scenario, args.policy, args.seed, args.out,
                             env_options=_env_options(args), policy_options=policy_options,
                             video=not args.no_video, frame_every=args.frame_every)
@@ -93,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--layout-seed", type=int, default=None)
     run.add_argument("--max-time", type=float, default=None)
     run.add_argument("--max-speed", type=float, default=None, help="policy speed cap, m/s")
+    run.add_argument("--shielded", action="store_true",
+                     help="a learned policy under mechanical PSO's avoidance layer")
     run.add_argument("--real", action="append", default=[], metavar="ROBOT=URL",
                      help="drive this robot through a real (or emulated) Robotino's REST API")
     run.add_argument("--lockstep", action="store_true",

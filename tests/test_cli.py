@@ -45,3 +45,12 @@ def test_run_reports_a_bad_scenario_file_naming_the_field(tmp_path: Path) -> Non
     )
     assert result.returncode == 2
     assert "obstacels" in result.stderr and "bad.yaml" in result.stderr
+
+
+def test_shielded_needs_a_learned_policy(tmp_path) -> None:
+    import pytest
+
+    from swarmsearch_env.cli import main
+
+    with pytest.raises(SystemExit, match="learned policy"):
+        main(["run", "--policy", "mechanical-pso", "--shielded", "--out", str(tmp_path)])
