@@ -352,6 +352,8 @@ class BatchedVecEnv(VecEnv):
                     info["metrics"] = metrics
             fresh = batch.reset_arenas(done)
             obs[done] = fresh[done]
+            for slot in np.flatnonzero(np.repeat(done, n)).tolist():
+                self.reset_infos[slot] = {}
         dones = np.repeat(done, n)
         return obs.reshape(self.num_envs, self.obs_size), rewards.reshape(-1), dones, infos
 
