@@ -47,7 +47,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.max_speed is not None:
         policy_options["max_speed"] = args.max_speed
     if args.shielded:
-        if not args.policy.partition(":")[1]:
+        if args.policy.partition(":")[0] not in ("ppo", "a2c", "sac", "td3"):
             raise SystemExit("--shielded goes with a learned policy (--policy ppo:PATH)")
         policy_options["shielded"] = True
     result = run_and_report(args.scenario, args.policy, args.seed, args.out,

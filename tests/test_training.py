@@ -181,3 +181,21 @@ def test_avoidance_restarts_only_the_robots_it_is_told() -> None:
     avoidance.reset(np.array([1]))
     assert avoidance.follow_until.tolist() == [5.0, -np.inf, 5.0]
     assert avoidance.seen[0].all() and not avoidance.seen[1].any() and avoidance.seen[2].all()
+
+
+def test_a_shield_trained_model_warns_when_loaded_without_the_shield(tmp_path) -> None:
+    import json
+
+    import pytest
+
+    from swarmsearch_env import SwarmSearchEnv
+    from swarmsearch_env.policies.sb3 import ShieldedPolicy, load_sb3_policy
+
+    train(tiny_config(tmp_path, timesteps=128, eval_every=0, checkpoint_every=0))
+    config = json.loads((tmp_path / "config.json").read_text())
+    (tmp_path / "config.json").write_text(json.dumps({**config, "shield": True}))
+    env = SwarmSearchEnv("open-arena", n_robots=2)
+    with pytest.warns(UserWarning, match="--shielded"):
+        load_sb3_policy(tmp_path / "model.zip", env)
+    assert isinstance(load_sb3_policy(tmp_path / "model.zip", env, shielded=True),
+                      ShieldedPolicy)

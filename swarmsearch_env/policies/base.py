@@ -171,7 +171,12 @@ class SwarmPolicy(Policy):
         self._was_reset = True
 
     def reset_robots(self, rows: np.ndarray) -> None:
-        """Start robots ``rows`` afresh (their arenas restarted; the others go on)."""
+        """Start the motion and avoidance state of robots ``rows`` afresh (the others go on).
+
+        A search layer's own state (e.g. a WaypointPolicy's waypoints) is not
+        touched: this serves :class:`~.sb3.ShieldedPolicy`, whose search layer
+        is a learned model.
+        """
         rows = np.asarray(rows, dtype=int)
         self.last_desired[rows] = 0.0
         self.last_command[rows] = 0.0

@@ -12,6 +12,8 @@ on normalised actions (``[-1, 1]^3``) has them scaled to the robot's limits by
 
 from __future__ import annotations
 
+import json
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
@@ -201,6 +203,10 @@ def load_sb3_policy(path: str | Path, env: Any, *, algo: str = "ppo",
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; known: {list(ALGORITHMS)}")
     model = getattr(sb3, algo.upper()).load(str(path), device="cpu")
+    config = path.parent / "config.json"
+    if not shielded and config.exists() and json.loads(config.read_text()).get("shield"):
+        warnings.warn(f"{path} was trained under the avoidance layer (--shield): without "
+                      "shielded=True (--shielded) it acts without it", stacklevel=2)
     if shielded:
         learned = SB3Policy(model, env, deterministic=deterministic)
         motion = MotionConfig() if max_speed is None else MotionConfig(max_speed=max_speed)
