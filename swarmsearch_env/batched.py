@@ -42,6 +42,21 @@ LayoutSource = Callable[[], Scenario]
 LAYOUT_RETRIES = 10  # new random layouts drawn when one cannot be built
 
 
+def draw_random_layout(rng: np.random.Generator, n_robots: int, max_time: float) -> Scenario:
+    """A random layout seeded from ``rng``, with ``max_time``; one that cannot be built is
+    skipped for the next draw (up to LAYOUT_RETRIES times), so runs stay repeatable."""
+    for attempt in range(LAYOUT_RETRIES + 1):
+        try:
+            layout = random_layout(int(rng.integers(2**31)), n_robots=n_robots)
+            break
+        except ScenarioError:
+            if attempt == LAYOUT_RETRIES:
+                raise ScenarioError(f"no random layout for {n_robots} robots could be "
+                                    f"built in {LAYOUT_RETRIES + 1} draws") from None
+    return dataclasses.replace(layout, timing=dataclasses.replace(layout.timing,
+                                                                  max_time=max_time))
+
+
 def _geometry(scenario: Scenario) -> StaticGeometry:
     polygons = [np.asarray(o.vertices()) for o in scenario.obstacles]
     return StaticGeometry.from_polygons(polygons, scenario.arena.bounds())
@@ -95,16 +110,7 @@ class BatchedSwarmSearch:
             return self.layouts()
         if not t.randomize_layout:
             return t.scenario
-        for attempt in range(LAYOUT_RETRIES + 1):
-            try:  # a drawn layout that cannot be built is skipped (still repeatable)
-                layout = random_layout(int(self._arena_rngs[a].integers(2**31)),
-                                       n_robots=self.n_robots)
-                break
-            except ScenarioError:
-                if attempt == LAYOUT_RETRIES:
-                    raise
-        return dataclasses.replace(layout, timing=dataclasses.replace(
-            layout.timing, max_time=self.max_time))
+        return draw_random_layout(self._arena_rngs[a], self.n_robots, self.max_time)
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Start every arena afresh (a new pymunk Space); (A, N, obs_size) observations."""

@@ -32,7 +32,6 @@ use it, and :class:`SingleRobotEnv` a single-robot Gymnasium env
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -46,9 +45,9 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-from .batched import LAYOUT_RETRIES, BatchedSwarmSearch
+from .batched import LAYOUT_RETRIES, BatchedSwarmSearch, draw_random_layout
 from .env import SwarmSearchEnv
-from .scenario import Scenario, ScenarioError, random_layout
+from .scenario import Scenario, ScenarioError
 
 EnvSource = SwarmSearchEnv | Callable[[], SwarmSearchEnv]
 
@@ -88,14 +87,7 @@ class LayoutPool:
         self.layouts = [self._build() for _ in range(size)]
 
     def _build(self) -> Scenario:
-        for _ in range(LAYOUT_RETRIES + 1):
-            try:
-                layout = random_layout(int(self.rng.integers(2**31)), n_robots=self.n_robots)
-            except ScenarioError:
-                continue
-            timing = dataclasses.replace(layout.timing, max_time=self.max_time)
-            return dataclasses.replace(layout, timing=timing)
-        raise ScenarioError(f"no random layout for {self.n_robots} robots could be built")
+        return draw_random_layout(self.rng, self.n_robots, self.max_time)
 
     def draw(self) -> Scenario:
         """One layout of the pool (renewed first with probability ``refresh``)."""
@@ -232,12 +224,9 @@ class SwarmVecEnv(VecEnv):
             time_limit = bool(truncated) and all(truncated.values())
             success = bool(env.found)
             metrics = env.episode_metrics()
-            for slot in self._arena_slots(j):
-                dones[slot] = True
-                infos[slot]["terminal_observation"] = self._obs[slot].copy()
-                infos[slot]["TimeLimit.truncated"] = time_limit
-                infos[slot]["is_success"] = success
-                infos[slot]["metrics"] = metrics
+            dones[self._arena_slots(j)] = True
+            _end_episode(infos[first:first + self.n_robots], self._obs[first:first + self.n_robots],
+                         time_limit, success, metrics)
             self._reset_arena(j)
             self._seeds[first:first + self.n_robots] = [None] * self.n_robots
         return self._obs.copy(), rewards, dones, infos
@@ -342,14 +331,8 @@ class BatchedVecEnv(VecEnv):
         infos: list[dict[str, Any]] = [{"active": a} for a in batch.alive.reshape(-1).tolist()]
         if done.any():
             for a in np.flatnonzero(done).tolist():
-                metrics = batch.episode_metrics(a)
-                success = bool(batch.found[a])
-                for i in range(n):
-                    info = infos[a * n + i]
-                    info["terminal_observation"] = obs[a, i].copy()
-                    info["TimeLimit.truncated"] = bool(time_limit[a])
-                    info["is_success"] = success
-                    info["metrics"] = metrics
+                _end_episode(infos[a * n:(a + 1) * n], obs[a], bool(time_limit[a]),
+                             bool(batch.found[a]), batch.episode_metrics(a))
             fresh = batch.reset_arenas(done)
             obs[done] = fresh[done]
             for slot in np.flatnonzero(np.repeat(done, n)).tolist():
@@ -386,6 +369,16 @@ class BatchedVecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         """The batched env does not render (use SwarmVecEnv for videos)."""
         return [None for _ in range(self.n_arenas)]
+
+
+def _end_episode(infos: list[dict[str, Any]], terminal_obs: np.ndarray, time_limit: bool,
+                 success: bool, metrics: dict[str, Any]) -> None:
+    """The infos of an arena's slots when its episode ends (see the module docstring)."""
+    for info, obs in zip(infos, terminal_obs, strict=True):
+        info["terminal_observation"] = obs.copy()
+        info["TimeLimit.truncated"] = time_limit
+        info["is_success"] = success
+        info["metrics"] = metrics
 
 
 def _clean_info(info: dict[str, Any], copy: bool = True) -> dict[str, Any]:

@@ -22,6 +22,7 @@ arena's own frame; :meth:`World.reset_arena` restarts one arena in place.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -30,13 +31,13 @@ import pymunk
 import pymunk.batch as pmb
 
 from . import drive_kernel
+from .robotino import DriveModel, DriveState, RobotinoParams, make_params
+from .scenario import Scenario
 
 try:  # numba is a core dependency, but the package still works without it
     from numba import njit
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     njit = None
-from .robotino import DriveModel, DriveState, RobotinoParams, make_params
-from .scenario import Scenario
 
 WALL_THICKNESS = 0.2  # m, walls are boxes outside the arena so nothing tunnels through
 ROBOT_FRICTION = 0.3  # bumper strip against walls, obstacles and other robots (unconfirmed)
@@ -350,7 +351,7 @@ class World:
         ids = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).copy()
         self._buffer.clear()
         n = self.n_robots
-        if getattr(self, "_body_ids", None) is None or len(self._body_ids) != n:
+        if getattr(self, "_body_ids", None) is None:  # kept up to date by reset_arena
             self._body_ids = np.array([b.id for b in self.bodies], dtype=np.uintp)
         self._n_rows = len(ids)
         order = np.argsort(ids, kind="stable")
@@ -427,8 +428,8 @@ class World:
         """Restart arena ``a`` in place: robots back at their start poses, at rest.
 
         With ``scenario`` (same robots and timing) the arena takes its layout and
-        start poses. The arena's bodies are taken out of the Space and put back,
-        so no contact of the last episode survives into the next.
+        start poses. The arena's robots get new bodies, so no solver state or
+        contact of the last episode survives into the next.
         """
         if scenario is not None:
             old = self.scenarios[a]
@@ -456,14 +457,11 @@ class World:
             self.bodies[i] = self._add_robot(i)
             self._body_ids[i] = self.bodies[i].id
         sl = slice(self.arena_first[a], self.arena_first[a + 1])
-        for name in ("touching", "static_events", "robot_events", "touched"):
-            getattr(self.contacts, name)[sl] = 0
+        for record in (self.contacts, self.drive_state):
+            for f in dataclasses.fields(record):
+                getattr(record, f.name)[sl] = 0
         if self._rigid_touching is not None:
             self._rigid_touching[sl] = 0
-        state = self.drive_state
-        for name in ("wheel_speed", "integrator", "current", "voltage", "slipping",
-                     "slip_direction", "energy", "power"):
-            getattr(state, name)[sl] = 0
         self._index_rows()
         self._read_state()
 

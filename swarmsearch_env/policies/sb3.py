@@ -172,9 +172,9 @@ def shielded_vec_env(venv: Any, template: Any, motion: MotionConfig | None = Non
             names = [self.names[j] for j in active]
             self.proposals.proposed = {a: commands[j] for a, j in zip(names, active, strict=True)}
             safe = self.shield.act({a: self.obs[j] for a, j in zip(names, active, strict=True)})
-            out = np.zeros_like(commands)
-            for a, j in zip(names, active, strict=True):
-                out[j] = safe[a]
+            out = np.zeros_like(commands)  # failed robots' slots: no command
+            if names:
+                out[active] = np.stack([safe[a] for a in names])
             self.venv.step_async((out / self.limits).astype(np.float32))
 
         def step_wait(self) -> Any:
