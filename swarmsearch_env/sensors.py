@@ -1,4 +1,5 @@
-"""Vectorised sensing: ray casting against segments and circles, Robotino IR sensors, bumper.
+"""Vectorised sensing: ray casting against segments and circles, Robotino IR sensors, laser
+scanner, bumper.
 
 Everything is batched numpy over all rays of all robots at once (no per-robot or per-ray
 Python loops), because the sensors are read every env step for every robot.
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -393,16 +394,19 @@ def cast_rays(
 _CULL_SLACK = 1e-6
 
 
-def _cast_ir_arenas(poses, arena_first, segments, seg_count, radii, mount, offsets, max_range,
-                    min_range, out):  # pragma: no cover - compiled
-    """IR distances of every robot of every arena into ``out`` (M, K), the kernel of read_arenas.
+def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount, offsets,
+                 max_range, min_range, out):  # pragma: no cover - compiled
+    """Ray distances of every robot of every arena into ``out`` (M, K): the one ray kernel of
+    the IR sensors (``IRSensors.read_arenas``) and the laser scanner (``LaserScanner``).
 
-    Robot i of arena a (``arena_first[a] <= i < arena_first[a + 1]``) casts K rays against
-    ``segments[a, :seg_count[a]]`` and the circles (``poses[j, :2]``, ``radii[j]``) of the other
-    robots j of arena a; the same semantics as ``cast_rays`` in ``IRSensors.read``.  Writes
-    max(min(hit, max_range), min_range).  Segments and circles out of reach of a robot are culled
-    once per robot, before its K rays; the per-ray tests are written without branches (selects),
-    which made the kernel 2.5x faster than with early-outs (random branches mispredict).
+    Robot i of arena a (``arena_first[a] <= i < arena_first[a + 1]``) casts K rays, ray k along
+    its heading + ``offsets[k]``, from ``forward[i]`` m ahead of its centre (along the heading)
+    plus ``mount[i]`` m along the ray, against ``segments[a, :seg_count[a]]`` and the circles
+    (``poses[j, :2]``, ``radii[j]``) of the other robots j of arena a; the same semantics as
+    ``cast_rays`` in ``IRSensors.read``.  Writes max(min(hit, max_range), min_range).  Segments
+    and circles out of reach of a robot are culled once per robot, before its K rays; the
+    per-ray tests are written without branches (selects), which made the kernel 2.5x faster
+    than with early-outs (random branches mispredict).
     """
     n_arenas = seg_count.shape[0]
     n_sensors = offsets.shape[0]
@@ -420,8 +424,10 @@ def _cast_ir_arenas(poses, arena_first, segments, seg_count, radii, mount, offse
         lo = arena_first[a]
         hi = arena_first[a + 1]
         for i in range(lo, hi):
-            px = poses[i, 0]
-            py = poses[i, 1]
+            c_phi = math.cos(poses[i, 2])
+            s_phi = math.sin(poses[i, 2])
+            px = poses[i, 0] + forward[i] * c_phi  # where the rays start from (before mount)
+            py = poses[i, 1] + forward[i] * s_phi
             reach = mount[i] + max_range + _CULL_SLACK
             # the segments within reach (distance from the centre to the closest point); every
             # segment is written, the count only advances past those within reach
@@ -453,8 +459,6 @@ def _cast_ir_arenas(poses, arena_first, segments, seg_count, radii, mount, offse
                 near_circle[n_circle, 1] = poses[j, 1]
                 near_circle[n_circle, 2] = radii[j]
                 n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
-            c_phi = math.cos(poses[i, 2])
-            s_phi = math.sin(poses[i, 2])
             for k in range(n_sensors):
                 dx = c_phi * cos_off[k] - s_phi * sin_off[k]  # heading phi + offsets[k]
                 dy = s_phi * cos_off[k] + c_phi * sin_off[k]
@@ -490,8 +494,29 @@ def _cast_ir_arenas(poses, arena_first, segments, seg_count, radii, mount, offse
                 out[i, k] = max(best + 0.0, min_range)  # + 0.0: no -0.0
 
 
-_ir_arenas_kernel = (
-    njit(cache=True, nogil=True, error_model="numpy")(_cast_ir_arenas) if njit is not None
+def _check_arena_args(
+    n: int, poses: np.ndarray, arena_first: np.ndarray, geometry: ArenaGeometry,
+    radii: np.ndarray | float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arguments of a cast over arenas (n robots) as contiguous float64 / int64 arrays,
+    checked."""
+    poses = np.ascontiguousarray(poses, dtype=np.float64)
+    if poses.shape != (n, 3):
+        raise ValueError(f"poses must have shape ({n}, 3), got {poses.shape}")
+    first = np.ascontiguousarray(arena_first, dtype=np.int64).reshape(-1)
+    if first.shape != (geometry.n_arenas + 1,):
+        raise ValueError(
+            f"arena_first must have shape ({geometry.n_arenas + 1},) for "
+            f"{geometry.n_arenas} arenas, got {first.shape}"
+        )
+    if first[0] != 0 or first[-1] != n or np.any(first[1:] < first[:-1]):
+        raise ValueError(f"arena_first must ascend from 0 to {n}: {first}")
+    radii = np.ascontiguousarray(np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,)))
+    return poses, first, radii
+
+
+_arenas_kernel = (
+    njit(cache=True, nogil=True, error_model="numpy")(_cast_arenas) if njit is not None
     else None
 )
 
@@ -567,6 +592,7 @@ class IRSensors:
             np.asarray(radius, dtype=np.float64), (self.n_robots,)
         ).copy()  # (N,) m
         self.offsets = np.arange(spec.n_sensors) * spec.spacing  # (K,) rad, body frame
+        self._forward = np.zeros(self.n_robots)  # the rays start on the body, about its centre
         self.ray_owner = np.repeat(np.arange(self.n_robots), spec.n_sensors)  # (N*K,)
         self._angles = np.empty((self.n_robots, spec.n_sensors))
         self._batch: _RayBatch | None = None
@@ -643,36 +669,20 @@ class IRSensors:
         kernel, no Python loop per robot); without numba, one ``read`` per arena.
         """
         poses, first, radii = self._check_arena_args(poses, arena_first, geometry, radii)
-        kernel = _ir_arenas_kernel
+        kernel = _arenas_kernel
         if kernel is None:  # pragma: no cover - exercised only where numba is missing
             dist = self._read_arenas_numpy(poses, first, geometry, radii, rng=None, clip=False)
         else:
             dist = np.empty((self.n_robots, self.spec.n_sensors))
-            kernel(poses, first, geometry.segments, geometry.count, radii, self.mount_radius,
-                   self.offsets, float(self.spec.max_range), 0.0, dist)
+            kernel(poses, first, geometry.segments, geometry.count, radii, self._forward,
+                   self.mount_radius, self.offsets, float(self.spec.max_range), 0.0, dist)
         return self._finish_reading(dist, rng)
 
     def _check_arena_args(
         self, poses: np.ndarray, arena_first: np.ndarray, geometry: ArenaGeometry,
         radii: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The arguments of read_arenas as contiguous float64 / int64 arrays, checked."""
-        n = self.n_robots
-        poses = np.ascontiguousarray(poses, dtype=np.float64)
-        if poses.shape != (n, 3):
-            raise ValueError(f"poses must have shape ({n}, 3), got {poses.shape}")
-        first = np.ascontiguousarray(arena_first, dtype=np.int64).reshape(-1)
-        if first.shape != (geometry.n_arenas + 1,):
-            raise ValueError(
-                f"arena_first must have shape ({geometry.n_arenas + 1},) for "
-                f"{geometry.n_arenas} arenas, got {first.shape}"
-            )
-        if first[0] != 0 or first[-1] != n or np.any(first[1:] < first[:-1]):
-            raise ValueError(f"arena_first must ascend from 0 to {n}: {first}")
-        radii = np.ascontiguousarray(
-            np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,))
-        )
-        return poses, first, radii
+        return _check_arena_args(self.n_robots, poses, arena_first, geometry, radii)
 
     def _finish_reading(self, dist: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """Noise and clipping of raw distances min(hit, max_range), for ``read`` and the rest."""
@@ -708,6 +718,131 @@ class IRSensors:
         if not clip:
             return dist
         return self._finish_reading(dist, rng)
+
+
+# The Hokuyo URG-04LX(-UG01), the laser scanner Festo offers for the Robotino: 1024 steps per
+# turn, steps 44..725 measured with step 384 straight ahead (682 beams over about 240 degrees),
+# 20 mm to 5.6 m, one scan per 100 ms (the figures of its data sheet and of the ROS urg_node)
+_URG_STEP = 2.0 * math.pi / 1024.0
+MAX_LASER_BEAMS = 4096  # a bigger scan is a mistake (and a reply of more than 64 KiB)
+
+
+@dataclass(frozen=True)
+class LaserSpec:
+    """A 2D laser scanner on the robot (the Robotino's common option); SI units.
+
+    Beam k points at ``angle_min + k * resolution`` (body frame, 0 = forward, counter-clockwise)
+    for k = 0 .. n_beams - 1, the last at or before ``angle_max``.  Rays start ``mount_x`` m
+    ahead of the robot's centre on its heading (the scanner sits above the body, so the robot's
+    own disc is not seen).  A reading is the distance to the first wall, obstacle or other
+    robot, with Gaussian ``noise_std`` (m), clipped to [min_range, max_range]; max_range means
+    no return.  Defaults: the Hokuyo URG-04LX; ``mount_x`` 0.12 m is an assumption (the front
+    of the chassis).
+    """
+
+    angle_min: float = -340 * _URG_STEP  # rad, about -119.5 deg
+    angle_max: float = 341 * _URG_STEP  # rad, about +119.9 deg
+    resolution: float = _URG_STEP  # rad between beams, 0.352 deg
+    min_range: float = 0.02  # m
+    max_range: float = 5.6  # m
+    noise_std: float = 0.01  # m (data sheet: +-30 mm up to 1 m, 3 % of the distance beyond)
+    mount_x: float = 0.12  # m ahead of the centre (unconfirmed)
+    scan_time: float = 0.1  # s per scan (10 Hz)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value)):
+                raise ValueError(f"LaserSpec.{f.name} must be a finite number, got {value!r}")
+        if not self.angle_min < self.angle_max <= self.angle_min + 2.0 * math.pi:
+            raise ValueError("LaserSpec needs angle_min < angle_max <= angle_min + 2 pi, got "
+                             f"{self.angle_min!r}, {self.angle_max!r}")
+        if not 0.0 < self.resolution <= self.angle_max - self.angle_min:
+            raise ValueError(f"LaserSpec.resolution must be > 0 and at most the angle range, "
+                             f"got {self.resolution!r}")
+        if self.n_beams > MAX_LASER_BEAMS:
+            raise ValueError(f"LaserSpec gives {self.n_beams} beams, at most {MAX_LASER_BEAMS}: "
+                             "choose a coarser resolution")
+        if not 0.0 <= self.min_range < self.max_range:
+            raise ValueError(f"LaserSpec needs 0 <= min_range < max_range, got "
+                             f"{self.min_range!r}, {self.max_range!r}")
+        if self.noise_std < 0.0 or self.scan_time <= 0.0:
+            raise ValueError("LaserSpec needs noise_std >= 0 and scan_time > 0")
+
+    @property
+    def n_beams(self) -> int:
+        """Number of beams (1e-9 of slack: a range that is a whole number of steps keeps its
+        last beam despite rounding)."""
+        return int(math.floor((self.angle_max - self.angle_min) / self.resolution + 1e-9)) + 1
+
+    @property
+    def angles(self) -> np.ndarray:
+        """(n_beams,) beam angles in the body frame, rad."""
+        return self.angle_min + np.arange(self.n_beams) * self.resolution
+
+
+class LaserScanner:
+    """The laser scanners of every robot, cast with the IR sensors' compiled kernel.
+
+    ``scan_arenas`` takes the arena layout of :meth:`IRSensors.read_arenas` (robots of many
+    arenas, each seeing its own); ``scan`` is the one-arena case.  Without numba, one numpy
+    ``cast_rays`` per arena (the reference).
+    """
+
+    def __init__(self, spec: LaserSpec, n_robots: int) -> None:
+        self.spec = spec
+        self.n_robots = int(n_robots)
+        self.angles = spec.angles  # (B,) rad, body frame
+        self._forward = np.full(self.n_robots, float(spec.mount_x))
+        self._mount = np.zeros(self.n_robots)
+        self._single: tuple[StaticGeometry, ArenaGeometry] | None = None
+
+    def scan(self, poses: np.ndarray, geometry: StaticGeometry, radii: np.ndarray | float,
+             rng: np.random.Generator | None = None) -> np.ndarray:
+        """Ranges (N, B) in m of N robots in one arena (robot i is circle i, radius radii[i])."""
+        if self._single is None or self._single[0] is not geometry:
+            self._single = (geometry, ArenaGeometry.from_geometries([geometry]))
+        first = np.array([0, self.n_robots])
+        return self.scan_arenas(poses, first, self._single[1], radii, rng)
+
+    def scan_arenas(self, poses: np.ndarray, arena_first: np.ndarray, geometry: ArenaGeometry,
+                    radii: np.ndarray | float,
+                    rng: np.random.Generator | None = None) -> np.ndarray:
+        """Ranges (M, B) in m, noise (with an rng) and clipping as in :class:`LaserSpec`."""
+        poses, first, radii = _check_arena_args(self.n_robots, poses, arena_first, geometry,
+                                                radii)
+        spec = self.spec
+        if _arenas_kernel is None:  # pragma: no cover - exercised only where numba is missing
+            ranges = self._scan_numpy(poses, first, geometry, radii)
+        else:
+            ranges = np.empty((self.n_robots, self.angles.size))
+            _arenas_kernel(poses, first, geometry.segments, geometry.count, radii,
+                           self._forward, self._mount, self.angles, float(spec.max_range), 0.0,
+                           ranges)
+        if rng is not None and spec.noise_std > 0.0:
+            ranges += rng.normal(0.0, spec.noise_std, size=ranges.shape)
+        return np.clip(ranges, spec.min_range, spec.max_range, out=ranges)
+
+    def _scan_numpy(self, poses: np.ndarray, first: np.ndarray, geometry: ArenaGeometry,
+                    radii: np.ndarray) -> np.ndarray:
+        """Raw ranges min(hit, max_range) by one numpy ``cast_rays`` per arena (the reference)."""
+        n, b = self.n_robots, self.angles.size
+        angle = poses[:, 2:3] + self.angles  # (N, B)
+        directions = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+        heading = np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], axis=-1)
+        start = poses[:, :2] + self._forward[:, None] * heading
+        ranges = np.empty((n, b))
+        for a in range(geometry.n_arenas):  # per arena: the reference, not the fast path
+            lo, hi = int(first[a]), int(first[a + 1])
+            if hi == lo:
+                continue
+            owner = np.repeat(np.arange(hi - lo), b)
+            origins = np.repeat(start[lo:hi], b, axis=0)
+            ranges[lo:hi] = cast_rays(origins, directions[lo:hi].reshape(-1, 2),
+                                      self.spec.max_range, geometry.geometries[a],
+                                      poses[lo:hi, :2], radii[lo:hi], owner).reshape(-1, b)
+        return ranges
 
 
 def bumper_contact(

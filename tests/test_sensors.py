@@ -336,7 +336,7 @@ def test_irsensors_rebuilds_buffers_for_new_geometry() -> None:
 # ----------------------------------------------------------------------------- many arenas
 
 ARENA_BOUNDS = (0.0, 3.0, 0.0, 3.0)
-needs_numba = pytest.mark.skipif(sensors._ir_arenas_kernel is None, reason="numba not installed")
+needs_numba = pytest.mark.skipif(sensors._arenas_kernel is None, reason="numba not installed")
 
 
 def _random_boxes(rng: np.random.Generator, n: int) -> list[np.ndarray]:
@@ -548,7 +548,7 @@ def test_numpy_fallback_equals_compiled(monkeypatch: pytest.MonkeyPatch) -> None
     np.testing.assert_array_equal(ir.read_arenas(poses, first, geometry, radii), compiled)
     monkeypatch.undo()
     # ... and the fallback without it
-    monkeypatch.setattr(sensors, "_ir_arenas_kernel", None)
+    monkeypatch.setattr(sensors, "_arenas_kernel", None)
     np.testing.assert_array_equal(ir.read_arenas(poses, first, geometry, radii), fallback)
     np.testing.assert_allclose(
         ir.read_arenas(poses, first, geometry, radii, np.random.default_rng(3)),
@@ -604,3 +604,81 @@ def test_bumper_obstacle_corner() -> None:
     radii = np.full(2, R_BODY)
     far = np.array([[10.0, 10.0], [20.0, 20.0]])
     np.testing.assert_array_equal(bumper_contact(xy, radii, g, far, radii), [True, False])
+
+
+# ----------------------------------------------------------------------------- laser scanner
+
+
+def _pymunk_scan(world, spec: sensors.LaserSpec) -> np.ndarray:
+    """The scans of every robot of a one-arena World by pymunk's own segment queries."""
+    ranges = np.empty((world.n_robots, spec.n_beams))
+    for i, (x, y, phi) in enumerate(world.poses):  # the reference: one query per beam
+        own = set(world.bodies[i].shapes)
+        origin = (x + spec.mount_x * np.cos(phi), y + spec.mount_x * np.sin(phi))
+        for k, angle in enumerate(phi + spec.angles):
+            end = (origin[0] + spec.max_range * np.cos(angle),
+                   origin[1] + spec.max_range * np.sin(angle))
+            hits = [h.alpha for h in world.space.segment_query(origin, end, 0.0,
+                                                               pymunk.ShapeFilter())
+                    if h.shape not in own]
+            ranges[i, k] = spec.max_range * min(hits, default=1.0)
+    return np.clip(ranges, spec.min_range, spec.max_range)
+
+
+def test_laser_scan_equals_pymunk_segment_queries_within_1_cm() -> None:
+    from swarmsearch_env.scenario import get_scenario
+    from swarmsearch_env.world import World
+
+    world = World(get_scenario("paper-mixed-8"))
+    world.step(np.tile([0.3, 0.0, 0.8], (world.n_robots, 1)))  # turned a little, off the grid
+    spec = sensors.LaserSpec(resolution=0.02, noise_std=0.0)
+    scanner = sensors.LaserScanner(spec, world.n_robots)
+    polygons = [o.vertices() for o in world.scenario.obstacles]
+    geometry = StaticGeometry.from_polygons(polygons, world.scenario.arena.bounds())
+    got = scanner.scan(world.poses, geometry, world.body_radius)
+    want = _pymunk_scan(world, spec)
+    assert got.shape == (8, spec.n_beams)
+    assert np.any(got < 1.0) and np.any(got > 2.0)  # walls near and far, robots in between
+    np.testing.assert_allclose(got, want, atol=0.01)
+
+
+def test_laser_default_is_the_urg_04lx_and_sees_a_wall_ahead() -> None:
+    spec = sensors.LaserSpec()
+    assert spec.n_beams == 682 and spec.angles[0] == pytest.approx(np.radians(-119.53), abs=1e-3)
+    assert spec.angles[-1] == pytest.approx(np.radians(119.88), abs=1e-3)
+    quiet = sensors.LaserSpec(angle_min=-0.5, angle_max=0.5, resolution=0.5, noise_std=0.0,
+                              max_range=4.0)
+    wall = _geometry(((2.0, -10.0), (2.0, 10.0)))
+    scan = sensors.LaserScanner(quiet, 1).scan(np.array([[0.0, 0.0, 0.0]]), wall, R_BODY)
+    d = 2.0 - quiet.mount_x
+    np.testing.assert_allclose(scan[0], [d / np.cos(0.5), d, d / np.cos(0.5)], atol=1e-12)
+    # nothing within range: max_range; facing away from the wall: nothing
+    away = sensors.LaserScanner(quiet, 1).scan(np.array([[0.0, 0.0, np.pi]]), wall, R_BODY)
+    assert np.all(away == 4.0)
+
+
+def test_laser_noise_is_seeded_and_stays_in_range() -> None:
+    spec = sensors.LaserSpec(noise_std=0.05, max_range=1.0)
+    wall = _geometry(((0.5, -10.0), (0.5, 10.0)))
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    scanner = sensors.LaserScanner(spec, 2)
+    a = scanner.scan(poses, wall, R_BODY, np.random.default_rng(1))
+    b = scanner.scan(poses, wall, R_BODY, np.random.default_rng(1))
+    clean = scanner.scan(poses, wall, R_BODY)
+    np.testing.assert_array_equal(a, b)
+    assert np.all((a >= spec.min_range) & (a <= spec.max_range))
+    assert 0.02 < np.std(a - clean) < 0.08
+
+
+@needs_numba
+def test_laser_kernel_equals_the_numpy_reference_across_arenas(monkeypatch) -> None:
+    rng = np.random.default_rng(5)
+    geoms = [StaticGeometry.from_polygons(_random_boxes(rng, 4), ARENA_BOUNDS) for _ in range(3)]
+    geometry = ArenaGeometry.from_geometries(geoms)
+    first = np.array([0, 3, 3, 7])
+    poses = np.column_stack([rng.uniform(0.3, 2.7, (7, 2)), rng.uniform(-np.pi, np.pi, 7)])
+    scanner = sensors.LaserScanner(sensors.LaserSpec(resolution=0.05), 7)
+    compiled = scanner.scan_arenas(poses, first, geometry, R_BODY)
+    monkeypatch.setattr(sensors, "_arenas_kernel", None)
+    np.testing.assert_allclose(scanner.scan_arenas(poses, first, geometry, R_BODY), compiled,
+                               atol=1e-9)
