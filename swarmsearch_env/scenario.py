@@ -38,6 +38,7 @@ import yaml
 
 from .fields import FIELDS, make_field
 from .robotino import RobotinoParams, make_params
+from .sensors import LaserSpec
 
 if TYPE_CHECKING:  # importlib.resources.abc is new in Python 3.11
     from importlib.resources.abc import Traversable
@@ -55,6 +56,7 @@ __all__ = [
     "CommsSpec",
     "FaultSpec",
     "FieldSpec",
+    "LaserSpec",
     "Obstacle",
     "Polygon",
     "RobotSpec",
@@ -267,6 +269,9 @@ class Scenario:
     faults: tuple[FaultSpec, ...] = ()
     description: str = ""
     robot_radius: float = 0.185  # m, body radius for placement checks (Robotino 2)
+    # the robots' laser scanner (one spec for all); None: the scenario names none, and the env
+    # option laser=True and the emulator's /data/scan0 then use LaserSpec()
+    laser: LaserSpec | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
@@ -598,6 +603,8 @@ def _check_settings(s: Scenario, source: str) -> None:
         raise _error(source, "comms.delay_steps", c.delay_steps,
                      f"at most {MAX_DELAY_STEPS} (the comms hold every report in flight from "
                      f"the reset on; {MAX_DELAY_STEPS} steps outlast any episode)")
+    if s.laser is not None and not isinstance(s.laser, LaserSpec):
+        raise _error(source, "laser", s.laser, "expected a LaserSpec or None")
 
 
 def _check_faults(s: Scenario, source: str) -> None:
@@ -635,7 +642,8 @@ def validate(s: Scenario, source: str = "<scenario>") -> None:
     at least one robot, unique names, each robot disc inside the arena and clear of obstacles
     and other robots (touching is allowed); known preset, kind, field kind and params, comms
     mode and fault kind; a url for real robots; positive timing; packet_loss in [0, 1];
-    delay_steps at most MAX_DELAY_STEPS; headings within MAX_HEADING rad; robot params
+    delay_steps at most MAX_DELAY_STEPS; a laser that is a LaserSpec (its own checks run when it
+    is made); headings within MAX_HEADING rad; robot params
     that make valid RobotinoParams (mass > 0, ...); faults naming existing robots, with
     params the injector takes; a target_radius below half the arena's shorter side; and
     that some robot can reach the target (see :func:`reachable_robots`; a UserWarning
@@ -1104,7 +1112,9 @@ _TOP_KEYS = (
     "obstacles",
     "robots",
     "faults",
+    "laser",
 )
+_LASER_KEYS = tuple(f.name for f in fields(LaserSpec))
 _ARENA_KEYS = ("width", "height")
 _OBSTACLE_KINDS = ("box", "polygon")
 _BOX_KEYS = ("center", "size", "angle")
@@ -1292,6 +1302,16 @@ class _Reader:
             kwargs["delay_steps"] = self.integer(d["delay_steps"], "comms.delay_steps")
         return CommsSpec(**kwargs)
 
+    def laser(self, value: object) -> LaserSpec | None:
+        if value is None:
+            return None
+        d = self.mapping(value, "laser", _LASER_KEYS)
+        kwargs = {k: self.number(d[k], f"laser.{k}") for k in _LASER_KEYS if k in d}
+        try:
+            return LaserSpec(**kwargs)
+        except ValueError as exc:
+            raise self.fail("laser", dict(d), str(exc)) from None
+
     def fault(self, value: object, path: str) -> FaultSpec:
         d = self.mapping(value, path, _FAULT_KEYS, required=("kind",))
         kwargs: dict[str, Any] = {
@@ -1330,6 +1350,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     }
     if "description" in d:
         kwargs["description"] = r.string(d["description"], "description")
+    if "laser" in d:
+        kwargs["laser"] = r.laser(d["laser"])
     for key in ("target_radius", "robot_radius"):
         if key in d:
             kwargs[key] = r.number(d[key], key)
@@ -1420,6 +1442,9 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
             }
             for fault in s.faults
         ],
+        "laser": None if s.laser is None else {
+            f.name: _plain(getattr(s.laser, f.name)) for f in fields(LaserSpec)
+        },
     }
 
 

@@ -16,6 +16,7 @@ from swarmsearch_env.scenario import (
     Box,
     FaultSpec,
     FieldSpec,
+    LaserSpec,
     Polygon,
     RobotSpec,
     Scenario,
@@ -181,6 +182,7 @@ def rich_scenario() -> Scenario:
                       params={"fraction": 0.5, "window": [0.0, 200.0], "mode": "stuck"}),
         ),
         description="everything",
+        laser=LaserSpec(angle_min=-1.5, angle_max=1.5, resolution=0.01, max_range=4.0),
     )
 
 
@@ -669,3 +671,21 @@ def test_a_robot_starting_inside_the_target_radius_is_a_warning_naming_it() -> N
     d["robots"][1]["pose"] = [0.75, 0.7, 0.0]
     with pytest.warns(UserWarning, match=r"robot_2 \(0\.112 m\) start.*within target_radius"):
         scenario_from_dict(d)
+
+
+def test_laser_section_is_read_strictly_naming_the_field() -> None:
+    data = scenario_to_dict(get_scenario("paper-arena"))
+    assert data["laser"] is None and get_scenario("paper-arena").laser is None
+    data["laser"] = {"resolution": 0.05, "max_range": 4.0, "noise_std": 0.0}
+    laser = scenario_from_dict(data).laser
+    assert laser == LaserSpec(resolution=0.05, max_range=4.0, noise_std=0.0)
+    assert laser.n_beams == 84  # -119.5 .. +119.9 deg in steps of 0.05 rad
+    for bad, said in (({"max_rang": 4.0}, "did you mean 'max_range'"),
+                      ({"max_range": 0.01}, "min_range < max_range"),
+                      ({"resolution": 0.0}, "resolution"),
+                      ({"resolution": 1e-5}, "at most 4096"),
+                      ({"angle_min": 1.0, "angle_max": -1.0}, "angle_min < angle_max"),
+                      ({"noise_std": "high"}, "laser.noise_std")):
+        data["laser"] = bad
+        with pytest.raises(ScenarioError, match=said):
+            scenario_from_dict(data, "lab.yaml")
