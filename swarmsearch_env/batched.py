@@ -94,6 +94,9 @@ class BatchedSwarmSearch:
         if template.real_indices:
             raise ValueError("the batched env simulates only: drive real robots through "
                              "SwarmSearchEnv (or SwarmVecEnv of SwarmSearchEnvs)")
+        if template.laser_spec is not None:
+            raise ValueError("the laser option is not in the batched env yet: use SwarmSearchEnv "
+                             "(or SwarmVecEnv of SwarmSearchEnvs) with laser=True")
         if layouts is not None and template.randomize_layout:
             raise ValueError("give layouts or use randomize_layout, not both")
         self.template = template

@@ -13,6 +13,7 @@ know, measuring only a fitness at their own position.
 | Action space | ``Box(3)``: omnidrive command ``[vx, vy, omega]``, body frame, m/s and rad/s |
 |  | (``action_type="voltage"``: the three motor voltages, V) |
 | Observation space | ``Box(25 + 5 k)`` float32 per robot, layout below |
+|  | (``laser=True``: ``Box(25 + 5 k + B)``, the B laser ranges appended) |
 | State space | ``Box(7 N + 3)``: every robot's pose, velocity, alive flag; target; time |
 | Control | 10 Hz (``scenario.timing.control_dt``), several physics substeps per step |
 | Episode end | terminated for all when a robot centre is within ``target_radius`` (0.2 m) |
@@ -30,10 +31,10 @@ VecEnvs follow the same rule (the VecEnvs name the slot).
 Options are checked when the env is built (``ValueError`` naming the option):
 ``max_time`` finite and > 0, at least one control step once rounded to whole
 steps; ``ir_noise_volts``, ``localisation_noise`` and ``fitness_noise`` finite and
->= 0. ``reset`` takes ``seed`` None or an integer >= 0 (else ``ValueError``), and
-``options`` None or a dict (else ``ValueError``); it understands no option keys yet
-(the options are the constructor's) and warns naming any it is given (a warning, not
-an error: PettingZoo's API tests pass ``{"options": 1}`` and expect it taken).
+>= 0; ``laser`` True or False. ``reset`` takes ``seed`` None or an integer >= 0 (else
+``ValueError``), and ``options`` None or a dict (else ``ValueError``); it understands no
+option keys yet (the options are the constructor's) and warns naming any it is given (a
+warning, not an error: PettingZoo's API tests pass ``{"options": 1}`` and expect it taken).
 
 Observation layout (``observation_layout(k)`` names each slice; positions and
 velocities in the arena frame, metres, m/s, rad/s; fitness is minimised, for
@@ -53,6 +54,19 @@ the paper's distance field it is the distance to the target in metres):
 | 23 | swarm_best_value | its fitness |
 | 24:24+5k | neighbours | k nearest robots in comm range: dx, dy, dvx, dvy, valid |
 | 24+5k | time_remaining | fraction of max_time left, 1 -> 0 |
+| 25+5k:25+5k+B | laser | with ``laser=True`` only: the B laser ranges, m, beam 0 first |
+
+With ``laser=True`` every robot carries the scenario's laser scanner (``scenario.laser``, a
+:class:`~swarmsearch_env.sensors.LaserSpec`; the Hokuyo URG-04LX, 682 beams over 240 degrees,
+if the scenario names none) and its scan is appended to the observation: B =
+``spec.n_beams`` ranges from the scanner (``mount_x`` ahead of the centre), beam k at
+``angle_min + k * resolution`` in the body frame (0 forward, counter-clockwise), clipped to
+[min_range, max_range], max_range where nothing is within range, with the spec's ``noise_std``
+(m) drawn from the env's rng. It is cast with the IR sensors' compiled kernel (about 1 ms a
+step for 8 robots x 682 beams). A real robot's scan is cast in the shared world too (its own
+laser is not read). With ``randomize_layout`` the spec is the one chosen at construction, so
+that the observation size does not change. The batched env (and so ``BatchedVecEnv``) does
+not take the option yet; ``SwarmVecEnv`` of such envs does.
 
 The fitness is the scenario's field (``scenario.field``: distance, light, occluded light,
 several sources; see :mod:`swarmsearch_env.fields`) read at the robot's true position. Its
@@ -122,7 +136,7 @@ from .faults import FaultInjector
 from .fields import make_field
 from .robotino import RobotinoParams, make_params
 from .scenario import LAYOUT_FIELDS, Scenario, get_scenario, random_layout
-from .sensors import ArenaGeometry, IRSensors, IRSpec, StaticGeometry
+from .sensors import ArenaGeometry, IRSensors, IRSpec, LaserScanner, LaserSpec, StaticGeometry
 from .world import World
 
 ENV_NAME = "swarmsearch_v0"
@@ -143,10 +157,10 @@ class RewardWeights:
     energy: float = 0.001  # per joule drawn from the battery
 
 
-def observation_layout(k_neighbours: int = 4) -> dict[str, slice]:
-    """Names of the slices of one robot's observation vector."""
+def observation_layout(k_neighbours: int = 4, laser_beams: int = 0) -> dict[str, slice]:
+    """Names of the slices of one robot's observation vector (``laser`` only with beams)."""
     k = int(k_neighbours)
-    return {
+    layout = {
         "position": slice(0, 2),
         "heading": slice(2, 4),
         "velocity": slice(4, 7),
@@ -160,6 +174,9 @@ def observation_layout(k_neighbours: int = 4) -> dict[str, slice]:
         "neighbours": slice(24, 24 + 5 * k),
         "time_remaining": slice(24 + 5 * k, 25 + 5 * k),
     }
+    if laser_beams:
+        layout["laser"] = slice(25 + 5 * k, 25 + 5 * k + int(laser_beams))
+    return layout
 
 
 def build_observations(
@@ -173,14 +190,16 @@ def build_observations(
     comms: Comms,
     neighbours: np.ndarray | None,
     elapsed: float | np.ndarray,
+    laser: np.ndarray | None = None,
 ) -> np.ndarray:
     """(..., N, obs_size) float32 observations, laid out as ``layout`` names them.
 
     Arrays have the robots on axis -2 (or -1 for per-robot scalars) after any
-    leading arena axes; ``elapsed`` (share of max_time gone) is a scalar or one per arena. The
-    single env and the batched env both build their observations here.
+    leading arena axes; ``elapsed`` (share of max_time gone) is a scalar or one per arena;
+    ``laser`` (..., N, B) the scans when the layout has a ``laser`` slice. The single env and
+    the batched env both build their observations here.
     """
-    size = layout["time_remaining"].stop
+    size = max(s.stop for s in layout.values())
     obs = np.zeros(estimate.shape[:-1] + (size,))
     phi = poses[..., 2]
     obs[..., layout["position"]] = estimate
@@ -196,7 +215,10 @@ def build_observations(
     obs[..., 23] = comms.known_best_value
     if neighbours is not None:
         obs[..., layout["neighbours"]] = neighbours.reshape(neighbours.shape[:-2] + (-1,))
-    obs[..., -1] = np.maximum(0.0, 1.0 - np.asarray(elapsed, dtype=float))[..., None]
+    remaining = np.maximum(0.0, 1.0 - np.asarray(elapsed, dtype=float))[..., None]
+    obs[..., layout["time_remaining"]] = remaining[..., None]
+    if laser is not None:
+        obs[..., layout["laser"]] = laser
     return obs.astype(np.float32)
 
 
@@ -346,6 +368,7 @@ class SwarmSearchEnv(ParallelEnv):
         real_robots: Mapping[str, str] | None = None,
         proxy_mode: str = "real-time",
         proxy_options: Mapping[str, Any] | None = None,
+        laser: bool = False,
     ) -> None:
         if action_type not in ("velocity", "voltage"):
             raise ValueError(f"action_type must be 'velocity' or 'voltage', got {action_type!r}")
@@ -374,6 +397,8 @@ class SwarmSearchEnv(ParallelEnv):
         fitness_noise = check_option("fitness_noise", fitness_noise)
         if max_time is not None:
             max_time = check_option("max_time", max_time, positive=True)
+        if not isinstance(laser, (bool, np.bool_)):
+            raise ValueError(f"laser must be True or False, got {laser!r}")
         self.scenario = _resolve_scenario(scenario, n_robots, layout_seed, layout_field)
         if real_robots:
             self.scenario = _make_real(self.scenario, real_robots)
@@ -398,8 +423,13 @@ class SwarmSearchEnv(ParallelEnv):
         self.robot_params: dict[str, RobotinoParams] = {
             r.name: make_params(r.preset, r.params) for r in self.scenario.robots
         }
-        self.layout = observation_layout(self.k_neighbours)
-        self.obs_size = 25 + 5 * self.k_neighbours
+        # the laser chosen now stays for every episode (randomize_layout draws layouts without)
+        self.laser_spec: LaserSpec | None = None
+        if laser:
+            self.laser_spec = self.scenario.laser if self.scenario.laser else LaserSpec()
+        beams = self.laser_spec.n_beams if self.laser_spec is not None else 0
+        self.layout = observation_layout(self.k_neighbours, beams)
+        self.obs_size = 25 + 5 * self.k_neighbours + beams
         self.control_dt = self.scenario.timing.control_dt
         self.max_time = self.scenario.timing.max_time
         self.max_steps = int(round(self.max_time / self.control_dt))
@@ -447,6 +477,8 @@ class SwarmSearchEnv(ParallelEnv):
         low[L["ir"]], high[L["ir"]] = 0.0, self.ir_spec.max_range
         low[L["bumper"]], high[L["bumper"]] = 0.0, 1.0
         low[L["time_remaining"]], high[L["time_remaining"]] = 0.0, 1.0
+        if self.laser_spec is not None:
+            low[L["laser"]], high[L["laser"]] = 0.0, self.laser_spec.max_range
         nb = np.arange(L["neighbours"].start, L["neighbours"].stop)
         valid = nb[4::5]
         rel = np.setdiff1d(nb[(np.arange(nb.size) % 5) < 2], [])
@@ -494,6 +526,8 @@ class SwarmSearchEnv(ParallelEnv):
         self._arena_geometry = ArenaGeometry.from_geometries([self.geometry])
         self.ir = IRSensors(self.ir_spec, self.n_robots,
                             mount_radius=self.world.body_radius)
+        self.laser = (None if self.laser_spec is None
+                      else LaserScanner(self.laser_spec, self.n_robots))
         self.comms = Comms(s.comms, self.n_robots)
         self.faults = FaultInjector(s.faults, tuple(self.possible_agents), self.max_time,
                                     self.control_dt)
@@ -837,6 +871,15 @@ class SwarmSearchEnv(ParallelEnv):
         return self.faults.corrupt_ir(ir, self._rng, self.ir_spec.max_range,
                                       self.ir_spec.min_range)
 
+    def read_laser(self) -> np.ndarray | None:
+        """Laser ranges (N, B) of every robot, or None without the laser option."""
+        if self.laser is None:
+            return None
+        world = self.world
+        noisy = self.laser_spec.noise_std > 0
+        return self.laser.scan_arenas(world.poses, world.arena_first, self._arena_geometry,
+                                      world.body_radius, self._rng if noisy else None)
+
     def _observations(self, estimate: np.ndarray) -> np.ndarray:
         """(N, obs_size) float32 observations of every robot."""
         world = self.world
@@ -850,7 +893,7 @@ class SwarmSearchEnv(ParallelEnv):
             neighbours = np.where(linked[:, None, None], nb, 0.0)
         return build_observations(self.layout, estimate, world.poses, world.velocities, ir,
                                   world.bumper, self.fitness, self.comms, neighbours,
-                                  self.time / self.max_time)
+                                  self.time / self.max_time, self.read_laser())
 
     # ----------------------------------------------------------------- infos, metrics
     def _agent_info(self, agent: str, events: list[dict]) -> dict[str, Any]:

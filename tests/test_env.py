@@ -426,3 +426,38 @@ def test_raw_env_is_the_aec_class_as_in_pettingzoo_modules() -> None:
     assert isinstance(wrapped.env, swarmsearch_v0.raw_env)
     assert isinstance(swarmsearch_v0.parallel_env(), swarmsearch_env.SwarmSearchEnv)
     api_test(wrapped, num_cycles=25)
+
+
+def test_laser_option_appends_the_scan_the_layout_names() -> None:
+    from swarmsearch_env.scenario import scenario_from_dict, scenario_to_dict
+    from swarmsearch_env.sensors import LaserScanner, LaserSpec
+
+    plain = parallel_env("paper-arena")
+    assert "laser" not in plain.layout and plain.laser_spec is None
+    data = scenario_to_dict(plain.scenario)
+    data["laser"] = {"resolution": 0.1, "noise_std": 0.0, "max_range": 4.0}
+    scenario = scenario_from_dict(data)
+    env = parallel_env(scenario, laser=True)
+    beams = scenario.laser.n_beams
+    assert env.layout["laser"] == slice(45, 45 + beams)
+    assert env.observation_space("robot_1").shape == (45 + beams,)
+    obs, _ = env.reset(seed=3)
+    obs_plain, _ = plain.reset(seed=3)
+    o = obs["robot_1"]
+    assert o.shape == (45 + beams,) and env.observation_space("robot_1").contains(o)
+    np.testing.assert_array_equal(o[:45], obs_plain["robot_1"])  # the rest unchanged
+    want = LaserScanner(scenario.laser, env.n_robots).scan(
+        env.world.poses, env.geometry, env.world.body_radius)
+    np.testing.assert_allclose(o[env.layout["laser"]], want[0], atol=1e-5)
+    assert np.any(o[env.layout["laser"]] < 3.0)  # it sees the walls
+    actions = {a: np.array([0.1, 0.0, 0.2]) for a in env.agents}
+    obs, *_ = env.step(actions)
+    assert obs["robot_1"][env.layout["time_remaining"]][0] < 1.0
+    # a scenario without a laser section gets the default scanner
+    assert parallel_env("paper-arena", laser=True).laser_spec == LaserSpec()
+    with pytest.raises(ValueError, match="laser"):
+        parallel_env("paper-arena", laser="yes")
+    from swarmsearch_env.batched import BatchedSwarmSearch
+
+    with pytest.raises(ValueError, match="laser option is not in the batched env"):
+        BatchedSwarmSearch(env, 2)
