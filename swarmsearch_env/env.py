@@ -95,7 +95,10 @@ robot the env paces itself to the wall clock (``proxy_mode="real-time"``,
 overruns counted in the metrics); against an emulator started with
 ``--lockstep``, ``proxy_mode="lockstep"`` advances the emulator one control
 period per step instead, faster than real time. A robot that stops answering
-becomes a dropped-out robot and the run goes on; so does one that reports only
+becomes a dropped-out robot and the run goes on; a real robot whose firmware raises
+``batteryLow`` gives a ``battery_low`` event (in the infos' events, with the voltage), and one
+whose battery is empty (at or below 21.0 V, or silent after batteryLow: the firmware switched
+it off) drops out, its reason saying "battery empty"; so does one that reports only
 impossible poses (not finite, outside the arena, or farther from its last good
 pose than it can have driven: see :class:`~swarmsearch_env.backends.RealRobotProxy`),
 whose body keeps its last good pose meanwhile. Real robots cannot be moved
@@ -693,6 +696,7 @@ class SwarmSearchEnv(ParallelEnv):
         self._stop_proxies()
         self.proxy_overruns = 0
         self._silent_steps = dict.fromkeys(self.real_indices, 0)
+        self._battery_warned: set[int] = set()
         self._good_stats: dict[int, dict[str, int]] = {}
         lockstep = self.proxy_mode == "lockstep"
         options = {"timeout": LOCKSTEP_TIMEOUT, **self.proxy_options} if lockstep else (
@@ -785,6 +789,9 @@ class SwarmSearchEnv(ParallelEnv):
                 else:
                     self._silent_steps[i] += 1
         for i, proxy in live.items():
+            if i not in self._battery_warned and proxy.battery_low:
+                self._battery_warned.add(i)
+                events.append(self._battery_event(i, proxy))
             silent = (self.proxy_mode == "lockstep"
                       and self._silent_steps[i] * self.control_dt > fail_after)
             if proxy.failed or silent:
@@ -797,6 +804,16 @@ class SwarmSearchEnv(ParallelEnv):
             self.world.set_external_pose(i, proxy.reading().pose)
         return events
 
+    def _battery_event(self, i: int, proxy: Any) -> dict[str, Any]:
+        """The ``battery_low`` event of a real robot whose firmware raised batteryLow."""
+        battery = proxy.battery
+        event = {"time": round(self.time + self.control_dt, 6),
+                 "robot": self.possible_agents[i], "kind": "battery_low", "phase": "start",
+                 "voltage": None if battery is None else battery.voltage}
+        if battery is not None and battery.shutdown_counter is not None:
+            event["shutdown_counter"] = battery.shutdown_counter
+        return event
+
     def _failure_reason(self, i: int, proxy: Any) -> str:
         """Why a real robot is given up: the proxy's own reason (it stopped answering, gave
         no valid reply or reported impossible poses), or (lockstep) it answers but gave no
@@ -807,6 +824,9 @@ class SwarmSearchEnv(ParallelEnv):
         before, now = self._good_stats.get(i, {}), proxy.stats
         d = {key: now[key] - before.get(key, 0) for key in now}
         lost = d["timeouts"] + d["connection_errors"]
+        battery = proxy.battery_off_reason()
+        if lost and battery:  # silent after batteryLow: the firmware switched it off
+            return f"{url} {battery}"
         if lost and not d["replies"]:
             return f"{url} stopped answering"
         periods = self._silent_steps[i]

@@ -3,19 +3,77 @@
 It stands in for the real robots of a mixed swarm so that the real-robot path
 (:class:`~swarmsearch_env.backends.proxy.RealRobotProxy` and
 :class:`~swarmsearch_env.backends.rest.RobotinoClient`) runs across a real
-process and network boundary without a lab. Each emulated robot gets its own
-HTTP server (one port each, ``http.server.ThreadingHTTPServer``, HTTP/1.1
-keep-alive) serving the endpoints and formats of REST_API.md:
+process and network boundary without a lab, and so that a lab's own Robotino
+scripts and ROS nodes run against it with nothing changed but the address.
+Each emulated robot gets its own HTTP server (one port each,
+``http.server.ThreadingHTTPServer``, HTTP/1.1 keep-alive) serving the interface
+of the Robotino firmware (REST_API.md; the paths of the Robotino wiki's "Rest
+api" page, wiki.openrobotino.org/Rest_api). Every path takes an optional query
+(``?sid=NAME`` names the client session; it is accepted and not used);
+``POST`` and ``PUT`` both set:
 
-=============================  =====  ==========================================
-``/data/omnidrive``            POST   ``[vx, vy, omega]`` body frame (PUT also)
-``/data/odometry``             GET    ``[x, y, phi, vx, vy, omega, seq]``
-``/data/distancesensorarray``  GET    9 numbers (metres, or volts if configured)
-``/data/bumper``               GET    ``{"value": bool}``
-``/data/powermanagement``      GET    ``{"voltage", "current", "batteryLow", ...}``
-``/data/pose``                 GET    localisation pose (on a real robot: port 8154;
-                                      here on the robot's own port)
-=============================  =====  ==========================================
+================================  =========  =================================================
+``/data/omnidrive``               POST, PUT  ``[vx, vy, omega]`` body frame, m/s, rad/s
+``/data/odometry``                GET        ``[x, y, phi, vx, vy, omega, seq]`` (wiki)
+``/data/distancesensorarray``     GET        9 numbers (metres, or volts if configured)
+``/data/bumper``                  GET        ``{"value": bool}`` (wiki)
+``/data/powermanagement``         GET        ``{"voltage", "current", "ext_power",
+                                             "num_chargers", "batteryType", "batteryLow",
+                                             "batteryLowShutdownCounter"}``
+``/data/charger0``, ``charger1``  GET        ``{"chargerNumber", "time", "batteryVoltage",
+                                             "chargingCurrent", "bat1temp", "bat2temp",
+                                             "state_number", "state", "version"}``
+``/data/festoolcharger``          GET        no Festool pack (keys assumed, see below)
+``/data/poweroutputcurrent``      GET        ``{"current": A}`` (wiki)
+``/data/analoginputarray``        GET        8 numbers, V (wiki)
+``/data/digitalinputarray``       GET        8 booleans (wiki)
+``/data/digitaloutputstatus``     GET        8 booleans (wiki)
+``/data/relaystatus``             GET        2 booleans (wiki)
+``/data/digitaloutput``           POST, PUT  ``{"num": 0..7, "val": bool}``
+``/data/digitaloutputarray``      POST, PUT  8 booleans
+``/data/relay``                   POST, PUT  ``{"num": 0..1, "val": bool}``
+``/data/relayarray``              POST, PUT  2 booleans
+``/data/poweroutput``             POST, PUT  ``{"value": -100..100}`` (% of the battery)
+``/data/controllerinfo``          GET        ``{"TYPE", "payload": {"hardware", "software"}}``
+``/data/services``                GET        ``[{"name", "_children": [{"id", "name",
+                                             "activation", "active", "load", "sub"}]}]``
+``/data/servicestatus/NAME``      GET        text lines (404 for a service it has not)
+``/data/imageversion``            GET        ``{"version": ..}``
+``/data/scan0``                   GET        ``{"seq", "stamp", "angle_min", "angle_max",
+                                             "angle_increment", "time_increment",
+                                             "scan_time", "range_min", "range_max",
+                                             "ranges", "intensities"}`` (wiki)
+``/cam0``                         GET        ``image/jpeg``: what the camera sees (wiki)
+``/sensorimage``                  GET        ``image/png``: IR rays and bumper (wiki)
+``/data/pose``                    GET        localisation pose (on a real robot: port 8154;
+                                             here on the robot's own port)
+================================  =========  =================================================
+
+Where the formats come from: the paths, the I/O arrays, bumper, odometry, power output
+current and the scan's keys from the wiki; the keys of ``/data/powermanagement`` and
+``/data/charger0|1``, the shape of ``/data/controllerinfo`` and ``/data/services`` from
+the ROS 2 package ROS2_Robotino (nodes that read a real robot); the set bodies of the
+digital outputs, relays and power output from ROS2_Robotino's io_node and a lab's OPC UA
+bridge, which also reads ``imageversion`` and ``controllerinfo``; a fleet adapter's notes of
+a real robot (Robotino OS 4.20.9) confirm 8 analog inputs, 8 and 2 booleans, the service
+status as a list of text records, and a scan with 0 for beams without return. Assumed, and
+configurable (:class:`EmulatorConfig`, :class:`~.firmware.FirmwareInfo`): ``"current"``
+and the key names of ``/data/powermanagement`` beyond those read (``power_keys`` renames
+them), the charger's state strings and version, the shutdown counter's meaning (s left), the
+``/data/festoolcharger`` keys (the firmware's festoolChargerInfo message; a real lead-acid
+robot was seen to answer it with an empty body), TYPE's value, the service status lines, the
+scan's ``stamp`` unit (s) and the intensities (0). The I/O (:mod:`.firmware`) is a settable
+state: outputs and relays as clients set them, the inputs as ``/emulator/io`` sets them; the
+power output's current is the robot's drive motor type in steady state. A bad body is a
+400 and an unknown path (or service) a 404, with a JSON ``{"error": ..}``.
+
+The battery (:mod:`swarmsearch_env.battery`, figures and why there): 2 x 12 V lead-acid,
+4 Ah assumed, discharged by the drive model's electrical energy plus the electronics (24 W)
+and the power output; the voltage falls from 24.5 V, ``batteryLow`` rises below 22.0 V and
+the counter then counts 60 s down to the shutdown (at once below 21.0 V, 10.5 V per block).
+A robot that shut down stops driving and answers nothing but the ``/emulator/*`` endpoints
+(its connections are closed, as a robot that is off answers nothing) until a reset
+(lockstep) or a restart of the emulator.
 
 and the emulator's own endpoints (a real robot has none of them):
 
@@ -29,22 +87,29 @@ and the emulator's own endpoints (a real robot has none of them):
 - ``GET|POST /emulator/faults``: faults of this robot's interface, JSON
   ``{"latency": s, "jitter": s, "drop": p, "malformed": p, "silent": bool}``
   (a POST changes the keys it gives and replies with all of them). They act on
-  ``/data/*`` only, so that a test can always lift them again: latency plus a
+  the robot's own endpoints only (``/data/*``, ``/cam0``, ``/sensorimage``), so that a
+  test can always lift them again: latency plus a
   uniform 0..jitter delay before the reply; with probability ``drop`` the
   connection closes without a reply; with probability ``malformed`` the reply is
   truncated JSON; ``silent`` holds every request unanswered;
 - ``POST /emulator/reset {"seed": n}``: lockstep only; put the whole emulated
   fleet (whichever port is asked) back to its start: sim time and steps 0,
   every robot at rest at its scenario start pose, odometry (0, 0, 0) and
-  ``seq`` 0, no command held, the sensor, odometry and fault noise reseeded
-  with ``n`` (default: the emulator's ``--seed``); the interface faults stay
+  ``seq`` 0, no command held, batteries full, I/O off, the sensor, odometry,
+  laser and fault noise reseeded with ``n`` (default: the emulator's
+  ``--seed``); the interface faults stay
   as set. Replies ``{"time": 0.0, "steps": 0, "robots": [names]}``. Resetting
   twice gives the same state as once, so an env resets through every robot's
   port at the start of each episode (``proxy_mode="lockstep"``), and a second
   run against a running emulator starts where the first one did;
 - ``POST /emulator/pause {"paused": bool}``: real-time mode stops stepping
   (odometry ``seq`` stops counting) while the watchdog clock runs on;
-- ``POST /emulator/odometry/reset {"x": m, "y": m, "phi": rad}`` (keys optional).
+- ``POST /emulator/odometry/reset {"x": m, "y": m, "phi": rad}`` (keys optional);
+- ``GET|POST /emulator/io {"analog": [8 numbers, 0..10 V], "digital": [8 bools]}``
+  (keys optional): what the lab's wiring puts on the robot's inputs;
+- ``GET|POST /emulator/battery {"state_of_charge": 0..1}``: the battery model's state
+  (charge, open-circuit and terminal voltage, current, J drawn, low, counter, shut
+  down); a POST sets the charge (e.g. to start a run nearly empty).
 
 The model is the project's own: one :class:`~swarmsearch_env.world.World`
 built from the scenario's arena and obstacles with only the emulated robots in
@@ -53,9 +118,18 @@ physically there). Odometry is integrated from the wheel encoder speeds, so
 wheel slip shows up as odometry error, plus a configurable scale error, drift
 and noise (:class:`OdometryNoise`); like a real Robotino's it starts at
 (0, 0, 0) at the robot's start pose (the odometry frame) and ``seq`` counts one
-per update (one per control period). IR distances come from
-:class:`~swarmsearch_env.sensors.IRSensors` with noise. The command watchdog
-stops the drive (zero command) when no omnidrive command came for 0.2 s.
+per update: one per control period, or ``odometry_rate`` updates a second
+(``--odometry-rate``; the reply holds still between updates, and counts up by
+several when several fall in one period); its seventh value can be a
+timestamp instead (``--odometry-counter timestamp-ms|timestamp-s``: the
+simulated time in lockstep, the Unix time in real time), which the proxy reads
+too. IR distances come from :class:`~swarmsearch_env.sensors.IRSensors` with
+noise; the laser scan (``/data/scan0``) from
+:class:`~swarmsearch_env.sensors.LaserScanner` with the scenario's ``laser``
+(or the Hokuyo URG-04LX) and its noise; the camera picture (``/cam0``,
+:mod:`.camera`) is a simple rendering of what lies ahead of the robot. The
+command watchdog stops the drive (zero command) when no omnidrive command came
+for 0.2 s.
 
 Modes: real time (a background thread steps the world every control period of
 the wall clock; the watchdog counts wall time) and lockstep (the world moves
@@ -78,12 +152,49 @@ Command line (prints ``robot_1 http://127.0.0.1:8081`` per robot when ready)::
 
     python -m swarmsearch_env.backends.emulator --scenario paper-interaction-4 \\
         --robots robot_1,robot_3 --base-port 8081 [--lockstep] [--host H] [--log-level L]
+
+(``swarmsearch emulate`` takes the same options.) Robot k listens on ``--base-port`` + k
+(``--port`` is the same option).
+
+A lab's script against the emulator, on port 80 as on a robot. A Robotino script talks to
+``http://IP/data/...`` on port 80; serve one robot there and change nothing in the script
+but the address (``IP = "127.0.0.1"``)::
+
+    swarmsearch emulate --scenario paper-arena --robots robot_1 --port 80
+
+Only root may bind a port below 1024. As another user, one of:
+
+- run it as root with the environment's own python::
+
+      sudo "$(command -v python)" -m swarmsearch_env.cli emulate --scenario paper-arena \\
+          --robots robot_1 --port 80
+
+- or let that python bind low ports (once; every program it runs may then do so; undo
+  with ``sudo setcap -r`` on the same file)::
+
+      sudo setcap cap_net_bind_service=+ep "$(readlink -f "$(command -v python)")"
+
+  (``readlink -f``: the real binary, not a virtual environment's symlink to it);
+- or serve on a port above 1024 and put it in the script's address, the only change:
+  ``--port 8080`` and ``IP = "127.0.0.1:8080"`` (``"http://" + IP + "/data/odometry"``
+  then reaches it);
+- or keep the script's port 80 and redirect it on this machine: ``--port 8080`` and::
+
+      sudo iptables -t nat -A OUTPUT -o lo -p tcp --dport 80 -j REDIRECT --to-ports 8080
+
+  (``-D`` instead of ``-A`` removes the rule again).
+
+A script that must keep even its robot's address (say 192.168.0.1): give this machine that
+address on the loopback interface and serve there (``sudo ip addr add 192.168.0.1/32 dev
+lo``, then ``--host 192.168.0.1 --port 80``; the emulator warns that it serves beyond
+127.0.0.1, and ``sudo ip addr del 192.168.0.1/32 dev lo`` undoes it).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import errno
 import io
 import ipaddress
 import json
@@ -99,20 +210,23 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlsplit
+from urllib.parse import unquote, urlsplit
 
 import numpy as np
 
+from ..battery import AMPERE_HOUR, Battery, BatteryParams
 from ..logs import LOG_LEVELS, configure_logging
 from ..robotino import wheel_speeds_to_body
 from ..scenario import Scenario, get_scenario
-from ..sensors import IRSensors, IRSpec, StaticGeometry, distance_to_volts
+from ..sensors import IRSensors, IRSpec, LaserScanner, LaserSpec, StaticGeometry, distance_to_volts
 from ..world import World
+from .camera import Camera, CameraSpec, encode, sensor_image
+from .firmware import SERVICE_NAME, FirmwareInfo, IOBank, power_output_current
 
 __all__ = [
     "EmulatedFleet",
@@ -120,7 +234,10 @@ __all__ = [
     "EmulatorConfig",
     "EmulatorProcess",
     "Faults",
+    "ODOMETRY_COUNTERS",
     "OdometryNoise",
+    "POWER_KEYS",
+    "bind_error_help",
     "main",
     "run_emulator",
 ]
@@ -171,23 +288,61 @@ class OdometryNoise:
             raise ValueError("OdometryNoise needs relative_noise >= 0 and scale_error > -1")
 
 
+ODOMETRY_COUNTERS = ("sequence", "timestamp-ms", "timestamp-s")
+# the keys of /data/powermanagement: those a ROS 2 node written against real robots reads
+# (ROS2_Robotino's power_node) and "current" (the wiki: "voltage and system current")
+POWER_KEYS = ("voltage", "current", "ext_power", "num_chargers", "batteryType", "batteryLow",
+              "batteryLowShutdownCounter")
+_LASER_STREAM = 0x4C41  # seeds the laser noise apart from the IR, pose and odometry noise
+
+
 @dataclass(frozen=True)
 class EmulatorConfig:
-    """Sensor, odometry and firmware figures of the emulated robots."""
+    """Sensor, odometry and firmware figures of the emulated robots.
+
+    ``odometry_rate`` (Hz; None: one update per control period) is how often the firmware
+    updates ``/data/odometry``; between updates the reply holds still. Its seventh value is
+    ``odometry_counter``: "sequence" (counts one per update, REST_API.md), "timestamp-ms" (an
+    integer: ms on the emulator's clock) or "timestamp-s" (seconds, a float); the clock is
+    the simulated time in lockstep and the Unix time in real time. ``power_keys`` renames
+    keys of ``/data/powermanagement`` (e.g. ``{"ext_power": "extPower"}``) for a client that
+    expects other names than those confirmed (POWER_KEYS). ``laser`` None: the scenario's
+    laser, or LaserSpec(). ``scan_no_return`` is what ``/data/scan0`` gives for a beam
+    without return (0, as a real Robotino's scan does).
+    """
 
     odometry: OdometryNoise = OdometryNoise()
     ir_noise_volts: float = 0.01  # V, std of the IR sensor noise (analog sensor)
     pose_noise: tuple[float, float] = (0.005, 0.005)  # std of /data/pose: m (x, y), rad (phi)
     distance_units: str = "metres"  # what /data/distancesensorarray serves: metres or volts
     watchdog: float = 0.2  # s without an omnidrive command after which the drive stops
-    idle_current: float = 1.0  # A drawn by the electronics at rest (unconfirmed)
+    odometry_rate: float | None = None  # Hz; None: once per control period
+    odometry_counter: str = "sequence"  # the seventh value: one of ODOMETRY_COUNTERS
+    battery: BatteryParams = BatteryParams()
+    power_keys: Mapping[str, str] = field(default_factory=dict)  # renames of POWER_KEYS
+    power_output_load: float = 0.0  # N m on the power output's motor (0: running free)
+    laser: LaserSpec | None = None
+    scan_no_return: float = 0.0  # m served for a beam without return
+    camera: CameraSpec = CameraSpec()
+    firmware: FirmwareInfo = FirmwareInfo()
 
     def __post_init__(self) -> None:
         if self.distance_units not in ("metres", "volts"):
             raise ValueError(f"distance_units must be metres or volts: {self.distance_units!r}")
-        numbers = (self.ir_noise_volts, *self.pose_noise, self.watchdog, self.idle_current)
+        if self.odometry_counter not in ODOMETRY_COUNTERS:
+            raise ValueError(f"odometry_counter must be one of {', '.join(ODOMETRY_COUNTERS)}: "
+                             f"{self.odometry_counter!r}")
+        numbers = (self.ir_noise_volts, *self.pose_noise, self.watchdog,
+                   self.power_output_load, self.scan_no_return)
         if len(self.pose_noise) != 2 or not all(math.isfinite(v) and v >= 0 for v in numbers):
             raise ValueError("EmulatorConfig figures must be finite and >= 0")
+        rate = self.odometry_rate
+        if rate is not None and not (math.isfinite(rate) and 0 < rate <= 1000):
+            raise ValueError(f"odometry_rate must be in (0, 1000] Hz or None, got {rate!r}")
+        unknown = sorted(set(self.power_keys) - set(POWER_KEYS))
+        if unknown or not all(isinstance(v, str) and v for v in self.power_keys.values()):
+            raise ValueError(f"power_keys renames keys of {list(POWER_KEYS)} to non-empty "
+                             f"names, got {dict(self.power_keys)}")
 
 
 @dataclass(frozen=True)
@@ -259,29 +414,48 @@ class EmulatedFleet:
         # on a scratch world now, not under the lock while clients wait for replies
         World(own).step(np.zeros((len(chosen), 3)))
         self._own = own
-        self.world = World(own)
         self.names: tuple[str, ...] = tuple(robots)
         self.seed = seed
         self.config = config if config is not None else EmulatorConfig()
         self.lockstep = lockstep
-        self.control_dt = self.world.control_dt
+        self.control_dt = float(own.timing.control_dt)
         self.lock = threading.Lock()
-        self.rng = np.random.default_rng(seed)
         self.ir_spec = IRSpec(noise_std_volts=self.config.ir_noise_volts)
         n = len(chosen)
-        self.ir = IRSensors(self.ir_spec, n, mount_radius=self.world.body_radius)
         self.geometry = StaticGeometry.from_polygons(
             [o.vertices() for o in scenario.obstacles], scenario.arena.bounds()
         )
+        self._walls = StaticGeometry.from_polygons([], scenario.arena.bounds())
+        self.laser_spec = self.config.laser or scenario.laser or LaserSpec()
+        self.laser = LaserScanner(self.laser_spec, n)
+        self.battery = Battery(self.config.battery, n)
+        self.io = IOBank(n)
+        self._camera: Camera | None = None  # built on the first picture asked for
+        self.paused = False
+        self._start(seed)
+
+    def _start(self, seed: int) -> None:
+        """The state at the start (construction and reset; the caller holds the lock)."""
+        n = len(self.names)
+        self.world = World(self._own)  # a fresh Space: no contact caches survive
         self.params = self.world.params
+        self.ir = IRSensors(self.ir_spec, n, mount_radius=self.world.body_radius)
+        self.rng = np.random.default_rng(seed)
+        self.laser_rng = np.random.default_rng([seed, _LASER_STREAM])
         self.commands = np.zeros((n, 3))
         self.command_time = np.full(n, -np.inf)  # s on the watchdog clock
-        self.paused = False
         self.steps = 0
         self.odometry = np.zeros((n, 3))  # x, y, phi in each robot's odometry frame
         self.odometry_velocity = np.zeros((n, 3))  # body frame, as reported
+        self.published = np.zeros((n, 6))  # the odometry as /data/odometry serves it
+        self.published_time = 0.0  # s on the emulator's clock of the last odometry update
+        self._updates_due = 0.0  # odometry updates owed (odometry_rate), fractional
         self.seq = np.zeros(n, dtype=np.int64)
         self._encoder_velocity = np.zeros((n, 3))  # body velocity from the encoders, last step
+        self.scan_seq = 0
+        self.battery.reset()
+        self.io.reset()
+        self.output_current = np.zeros(n)  # A of the power output
         self._t0 = time.monotonic()
         self._sense()
 
@@ -304,33 +478,57 @@ class EmulatedFleet:
             self.commands[index] = (vx, vy, omega)
             self.command_time[index] = self.now()
 
+    def clock(self) -> float:
+        """The emulator's clock of odometry and scan stamps (s): simulated time in lockstep,
+        the Unix time in real time."""
+        return self.steps * self.control_dt if self.lockstep else time.time()
+
     def step(self, steps: int = 1) -> float:
         """Advance ``steps`` control periods; returns the sim time (s)."""
         with self.lock:
             for _ in range(steps):
                 alive = self.now() - self.command_time < self.config.watchdog - 1e-9
+                alive &= ~self.battery.shut_down  # a robot that shut down does not drive
+                energy = self.world.drive_state.energy.copy()
                 self.world.step(np.where(alive[:, None], self.commands, 0.0))
                 self.steps += 1
+                self._discharge(self.world.drive_state.energy - energy)
                 self._integrate_odometry()
+                self._publish_odometry()
                 self._sense()
             return self.world.time
 
     def reset(self, seed: int | None = None) -> None:
         """Back to the start (see ``POST /emulator/reset``); ``seed`` None: the fleet's own."""
-        n = len(self.names)
         with self.lock:
-            self.world = World(self._own)  # a fresh Space: no contact caches survive
-            self.params = self.world.params
-            self.rng = np.random.default_rng(self.seed if seed is None else seed)
-            self.commands = np.zeros((n, 3))
-            self.command_time = np.full(n, -np.inf)
-            self.steps = 0
-            self.odometry = np.zeros((n, 3))
-            self.odometry_velocity = np.zeros((n, 3))
-            self.seq = np.zeros(n, dtype=np.int64)
-            self._encoder_velocity = np.zeros((n, 3))
-            self._t0 = time.monotonic()
-            self._sense()
+            self._start(self.seed if seed is None else seed)
+
+    def _discharge(self, drive_energy: np.ndarray) -> None:
+        """The batteries over the last control period: the drive's electrical energy, the
+        power output's motor and the electronics (see :mod:`swarmsearch_env.battery`)."""
+        battery, dt = self.battery, self.control_dt
+        percent = np.where(battery.shut_down, 0.0, self.io.power_output)
+        current = power_output_current(self.params, percent, battery.voltage,
+                                       self.config.power_output_load)
+        output_power = np.abs(percent) / 100.0 * battery.voltage * np.abs(current)
+        drive_power = np.maximum(self.world.drive_state.power, 0.0)
+        battery.discharge(drive_energy + output_power * dt, drive_power + output_power, dt)
+        self.output_current = np.where(battery.shut_down, 0.0, current)
+
+    def _publish_odometry(self) -> None:
+        """The odometry update of the firmware: every control period, or at odometry_rate
+        (several updates in one period count the sequence up by as many)."""
+        rate = self.config.odometry_rate
+        if rate is None:
+            updates = 1
+        else:
+            self._updates_due += rate * self.control_dt
+            updates = int(math.floor(self._updates_due + 1e-9))
+            self._updates_due -= updates
+        if updates:
+            self.seq += updates
+            self.published = np.concatenate([self.odometry, self.odometry_velocity], axis=1)
+            self.published_time = self.clock()
 
     def _integrate_odometry(self) -> None:
         """Dead reckoning from the wheel encoders over the last control period (trapezoid)."""
@@ -352,10 +550,9 @@ class EmulatedFleet:
         self.odometry[:, 0] += (c * mean[:, 0] - s * mean[:, 1]) * dt
         self.odometry[:, 1] += (s * mean[:, 0] + c * mean[:, 1]) * dt
         self.odometry[:, 2] = _wrap(phi + dphi)
-        self.seq += 1
 
     def _sense(self) -> None:
-        """IR distances and the localisation pose of the current state, with noise."""
+        """IR distances, laser scan and localisation pose of the current state, with noise."""
         world = self.world
         distances = self.ir.read(
             world.poses, self.geometry, world.poses[:, :2], world.body_radius, self.rng
@@ -367,18 +564,31 @@ class EmulatedFleet:
         pose = world.poses + self.rng.normal(0.0, 1.0, size=world.poses.shape) * (sxy, sxy, sphi)
         pose[:, 2] = _wrap(pose[:, 2])
         self.localisation = pose
+        # the laser's noise has its own stream: the IR and pose noise stay as they were
+        self.scan = self.laser.scan(world.poses, self.geometry, world.body_radius,
+                                    self.laser_rng)
+        self.scan_seq += 1
+        self.scan_time = self.clock()
 
     def reset_odometry(self, index: int, pose: Sequence[float]) -> None:
         """Set a robot's odometry pose (x, y, phi)."""
         with self.lock:
             self.odometry[index] = pose
             self.odometry[index, 2] = _wrap(self.odometry[index, 2])
+            self.published[index, :3] = self.odometry[index]
 
     # ------------------------------------------------------------------ replies
     def odometry_reply(self, index: int) -> list[float | int]:
+        """``[x, y, phi, vx, vy, omega, counter]`` as of the last odometry update."""
         with self.lock:
-            values = [*self.odometry[index].tolist(), *self.odometry_velocity[index].tolist()]
-            return [*values, int(self.seq[index])]
+            counter = self.config.odometry_counter
+            if counter == "sequence":
+                last: float | int = int(self.seq[index])
+            elif counter == "timestamp-ms":
+                last = int(round(self.published_time * 1000.0))
+            else:
+                last = float(self.published_time)
+            return [*self.published[index].tolist(), last]
 
     def distances_reply(self, index: int) -> list[float]:
         with self.lock:
@@ -388,26 +598,130 @@ class EmulatedFleet:
         with self.lock:
             return {"value": bool(self.world.bumper[index])}
 
-    def power_reply(self, index: int) -> dict[str, Any]:
-        """Battery voltage and current; keys other than batteryLow as a Robotino 4 (unconfirmed)."""
+    def shut_down(self, index: int) -> bool:
+        """True once the robot's firmware shut it down (battery empty)."""
         with self.lock:
-            voltage = self.params[index].battery_voltage
-            motors = max(float(self.world.drive_state.power[index]), 0.0) / voltage
-            return {
-                "voltage": voltage,
-                "current": self.config.idle_current + motors,
-                "batteryLow": False,
-                "batteryLowShutdownCounter": 0,
-                "extPower": False,
-                "numChargers": 0,
+            return bool(self.battery.shut_down[index])
+
+    def power_reply(self, index: int) -> dict[str, Any]:
+        """``/data/powermanagement``: the battery's terminal voltage (V), the system current
+        (A), no external power, two chargers, the battery type, ``batteryLow`` and the shutdown
+        counter (s left once low, else 0). Keys: POWER_KEYS, renamed by ``power_keys``."""
+        with self.lock:
+            b = self.battery
+            values = {
+                "voltage": float(b.voltage[index]),
+                "current": float(b.current[index]),
+                "ext_power": False,
+                "num_chargers": 2,
+                "batteryType": self.config.battery.battery_type,
+                "batteryLow": bool(b.low[index]),
+                "batteryLowShutdownCounter": int(math.ceil(b.shutdown_counter[index])),
             }
+            keys = self.config.power_keys
+            return {keys.get(key, key): value for key, value in values.items()}
+
+    def charger_reply(self, index: int, number: int) -> dict[str, Any]:
+        """``/data/charger0|1``: keys as ROS2_Robotino's power_node reads them; on battery,
+        not charging (state strings and version assumed, FirmwareInfo)."""
+        firmware = self.config.firmware
+        with self.lock:
+            return {"chargerNumber": number, "time": int(self.steps * self.control_dt),
+                    "batteryVoltage": float(self.battery.voltage[index]),
+                    "chargingCurrent": 0.0, "bat1temp": firmware.battery_temperature,
+                    "bat2temp": firmware.battery_temperature,
+                    "state_number": firmware.charger_state_number,
+                    "state": firmware.charger_state, "version": firmware.charger_version}
+
+    def festool_reply(self, index: int) -> dict[str, Any]:
+        """``/data/festoolcharger``: no Festool Li-ion pack in a lead-acid robot. The keys are
+        those of the firmware's festoolChargerInfo message (its REST form is unconfirmed)."""
+        with self.lock:
+            return {"time": int(self.steps * self.control_dt), "loadingAccu": -1,
+                    "accuConnected": [False, False], "externalPower": False,
+                    "chargerConnected": False, "voltages": [0.0, 0.0], "capacities": [0, 0],
+                    "message": "no Festool battery: this robot runs on lead-acid batteries"}
+
+    def battery_reply(self, index: int) -> dict[str, Any]:
+        """``/emulator/battery``: the model's state (emulator only)."""
+        with self.lock:
+            b = self.battery
+            return {"state_of_charge": float(b.state_of_charge[index]),
+                    "open_circuit_voltage": float(b.open_circuit_voltage()[index]),
+                    "voltage": float(b.voltage[index]), "current": float(b.current[index]),
+                    "drawn": float(b.drawn[index]), "low": bool(b.low[index]),
+                    "shutdown_counter": float(b.shutdown_counter[index]),
+                    "shut_down": bool(b.shut_down[index])}
+
+    def set_state_of_charge(self, index: int, soc: float) -> None:
+        """Set a battery's charge (emulator only), e.g. to start a run nearly empty."""
+        with self.lock:
+            self.battery.drawn[index] = (1.0 - soc) * self.battery.params.energy
+
+    def io_reply(self, index: int, what: str) -> list:
+        """The I/O arrays of ``/data/analoginputarray`` and the like."""
+        with self.lock:
+            io = self.io
+            array = {"analog": io.analog_inputs, "digital": io.digital_inputs,
+                     "outputs": io.digital_outputs, "relays": io.relays}[what]
+            return array[index].tolist()
+
+    def set_io(self, index: int, setter: str, *args: object) -> None:
+        """Call an IOBank setter under the lock; ValueError (a 400) for a bad body."""
+        with self.lock:
+            getattr(self.io, setter)(index, *args)
+
+    def inputs_reply(self, index: int) -> dict[str, list]:
+        with self.lock:
+            return self.io.inputs_reply(index)
+
+    def output_current_reply(self, index: int) -> dict[str, float]:
+        with self.lock:
+            return {"current": float(self.output_current[index])}
+
+    def scan_reply(self, index: int) -> dict[str, Any]:
+        """``/data/scan0`` (the wiki's keys): the last scan, ranges in m (4 decimals), the
+        beams without return as ``scan_no_return``; intensities 0 (no reflectivity model);
+        ``stamp`` in s on the emulator's clock; ``angle_max`` the last beam's angle."""
+        spec = self.laser_spec
+        with self.lock:
+            ranges = np.round(self.scan[index], 4)
+            ranges[self.scan[index] >= spec.max_range] = self.config.scan_no_return
+            n = spec.n_beams
+            return {"seq": self.scan_seq, "stamp": self.scan_time,
+                    "angle_min": spec.angle_min,
+                    "angle_max": spec.angle_min + (n - 1) * spec.resolution,
+                    "angle_increment": spec.resolution,
+                    "time_increment": spec.scan_time * spec.resolution / (2.0 * math.pi),
+                    "scan_time": spec.scan_time, "range_min": spec.min_range,
+                    "range_max": spec.max_range, "ranges": ranges.tolist(),
+                    "intensities": [0.0] * n}
+
+    def camera_image(self, index: int) -> bytes:
+        """``/cam0``: JPEG of what the robot's camera sees (a simple rendering)."""
+        with self.lock:
+            if self._camera is None:
+                self._camera = Camera(self.config.camera, len(self.names), self.geometry,
+                                      self._walls)
+            frame = self._camera.frame(index, self.world.poses, self.world.body_radius)
+        return encode(frame, "jpeg", self.config.camera.quality)
+
+    def sensor_image(self, index: int) -> bytes:
+        """``/sensorimage``: PNG of the IR rays and the bumper."""
+        with self.lock:
+            ir = self.ir.read(self.world.poses, self.geometry, self.world.poses[:, :2],
+                              self.world.body_radius)[index]  # without noise: a picture
+            bumper = bool(self.world.bumper[index])
+            radius = float(self.world.body_radius[index])
+        image = sensor_image(ir, self.ir_spec.max_range, bumper, self.ir_spec.spacing, radius)
+        return encode(image, "png")
 
     def pose_reply(self, index: int) -> dict[str, float | int]:
         with self.lock:
             x, y, phi = self.localisation[index].tolist()
             sxy, sphi = self.config.pose_noise
             return {"x": x, "y": y, "phi": phi, "errx": sxy, "erry": sxy, "errphi": sphi,
-                    "seq": int(self.seq[index])}
+                    "seq": self.steps}
 
     def truth_reply(self, index: int) -> dict[str, float]:
         with self.lock:
@@ -526,16 +840,48 @@ class _DeadlineReader(io.RawIOBase):
         return self._connection.recv_into(buffer)
 
 
+@dataclass(frozen=True)
+class _Binary:
+    """A reply that is not JSON (a picture)."""
+
+    content_type: str
+    data: bytes
+
+
 _Reply = tuple[int, object]
+_SET = ("POST", "PUT")  # the firmware takes either for what it sets
+SERVICE_STATUS = "/data/servicestatus/"  # + a service name
 
 # path -> (methods, handler method name)
 _ROUTES: dict[str, tuple[tuple[str, ...], str]] = {
-    "/data/omnidrive": (("POST", "PUT"), "_omnidrive"),
+    "/data/omnidrive": (_SET, "_omnidrive"),
     "/data/odometry": (("GET",), "_odometry"),
     "/data/distancesensorarray": (("GET",), "_distances"),
     "/data/bumper": (("GET",), "_bumper"),
     "/data/powermanagement": (("GET",), "_power"),
     "/data/pose": (("GET",), "_pose"),
+    "/data/festoolcharger": (("GET",), "_festool"),
+    "/data/charger0": (("GET",), "_charger0"),
+    "/data/charger1": (("GET",), "_charger1"),
+    "/data/poweroutputcurrent": (("GET",), "_output_current"),
+    "/data/analoginputarray": (("GET",), "_analog_inputs"),
+    "/data/digitalinputarray": (("GET",), "_digital_inputs"),
+    "/data/digitaloutputstatus": (("GET",), "_digital_outputs"),
+    "/data/relaystatus": (("GET",), "_relays"),
+    "/data/digitaloutput": (_SET, "_set_digital_output"),
+    "/data/digitaloutputarray": (_SET, "_set_digital_outputs"),
+    "/data/relay": (_SET, "_set_relay"),
+    "/data/relayarray": (_SET, "_set_relays"),
+    "/data/poweroutput": (_SET, "_set_power_output"),
+    "/data/controllerinfo": (("GET",), "_controller_info"),
+    "/data/services": (("GET",), "_services"),
+    SERVICE_STATUS: (("GET",), "_service_status"),
+    "/data/imageversion": (("GET",), "_image_version"),
+    "/data/scan0": (("GET",), "_scan"),
+    "/cam0": (("GET",), "_camera"),
+    "/sensorimage": (("GET",), "_sensor_image"),
+    "/emulator/io": (("GET", "POST"), "_inputs"),
+    "/emulator/battery": (("GET", "POST"), "_battery"),
     "/emulator/step": (("POST",), "_step"),
     "/emulator/truth": (("GET",), "_truth"),
     "/emulator/faults": (("GET", "POST"), "_faults"),
@@ -629,8 +975,12 @@ class _Handler(BaseHTTPRequestHandler):
         if self.server.emulator.stopping.is_set():
             self.close_connection = True
             return
-        path = urlsplit(self.path).path
-        route = _ROUTES.get(path)
+        path = urlsplit(self.path).path  # a query (?sid=NAME, ?stamp=..) is accepted and unused
+        is_data = not path.startswith("/emulator/")  # what a real robot serves
+        if is_data and self._fleet.shut_down(self._index):  # battery empty: the robot is off
+            self.close_connection = True
+            return
+        route = _ROUTES.get(SERVICE_STATUS if path.startswith(SERVICE_STATUS) else path)
         methods, name = route if route is not None else ((), "")
         if method == "GET" or method not in methods:
             # no body is read here: a connection with one unread cannot be reused
@@ -647,7 +997,6 @@ class _Handler(BaseHTTPRequestHandler):
             ok, body = self._read_json()
             if not ok:
                 return
-        is_data = path.startswith("/data/")
         if is_data and not self._survive_faults():
             self.close_connection = True
             return
@@ -715,12 +1064,15 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _send(self, status: int, reply: object, headers: dict[str, str] | None = None, *,
               malformed: bool = False) -> None:
-        data = json.dumps(reply, allow_nan=False).encode()
+        if isinstance(reply, _Binary):
+            data, content_type = reply.data, reply.content_type
+        else:
+            data, content_type = json.dumps(reply, allow_nan=False).encode(), "application/json"
         if malformed:
             data = data[: len(data) // 2]  # every reply is an array or object: never valid JSON
         self.connection.settimeout(IDLE_TIMEOUT)  # not the rest of the request's deadline
         self.send_response(status)
-        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Type", content_type)
         self.send_header("Content-Length", str(len(data)))
         for key, value in (headers or {}).items():
             self.send_header(key, value)
@@ -757,6 +1109,101 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _pose(self, body: object) -> _Reply:
         return 200, self._fleet.pose_reply(self._index)
+
+    def _festool(self, body: object) -> _Reply:
+        return 200, self._fleet.festool_reply(self._index)
+
+    def _charger0(self, body: object) -> _Reply:
+        return 200, self._fleet.charger_reply(self._index, 0)
+
+    def _charger1(self, body: object) -> _Reply:
+        return 200, self._fleet.charger_reply(self._index, 1)
+
+    def _output_current(self, body: object) -> _Reply:
+        return 200, self._fleet.output_current_reply(self._index)
+
+    def _analog_inputs(self, body: object) -> _Reply:
+        return 200, self._fleet.io_reply(self._index, "analog")
+
+    def _digital_inputs(self, body: object) -> _Reply:
+        return 200, self._fleet.io_reply(self._index, "digital")
+
+    def _digital_outputs(self, body: object) -> _Reply:
+        return 200, self._fleet.io_reply(self._index, "outputs")
+
+    def _relays(self, body: object) -> _Reply:
+        return 200, self._fleet.io_reply(self._index, "relays")
+
+    def _set_io(self, setter: str, *args: object) -> None:
+        """An IOBank setter on this robot; a body it refuses is a 400."""
+        try:
+            self._fleet.set_io(self._index, setter, *args)
+        except ValueError as exc:
+            raise _BadRequest(str(exc)) from exc
+
+    def _set_digital_output(self, body: object) -> _Reply:
+        self._set_io("set_one", "digitaloutput", body)
+        return 200, {}
+
+    def _set_digital_outputs(self, body: object) -> _Reply:
+        self._set_io("set_all", "digitaloutputarray", body)
+        return 200, {}
+
+    def _set_relay(self, body: object) -> _Reply:
+        self._set_io("set_one", "relay", body)
+        return 200, {}
+
+    def _set_relays(self, body: object) -> _Reply:
+        self._set_io("set_all", "relayarray", body)
+        return 200, {}
+
+    def _set_power_output(self, body: object) -> _Reply:
+        self._set_io("set_power_output", body)
+        return 200, {}
+
+    def _controller_info(self, body: object) -> _Reply:
+        firmware = self._fleet.config.firmware
+        return 200, {"TYPE": firmware.controller_type,
+                     "payload": {"hardware": firmware.hardware, "software": firmware.software}}
+
+    def _image_version(self, body: object) -> _Reply:
+        return 200, {"version": self._fleet.config.firmware.image_version}
+
+    def _services(self, body: object) -> _Reply:
+        return 200, self._fleet.config.firmware.services_reply()
+
+    def _service_status(self, body: object) -> _Reply:
+        name = unquote(urlsplit(self.path).path[len(SERVICE_STATUS):])
+        if not SERVICE_NAME.fullmatch(name):
+            raise _BadRequest(f"a service name is 1 to 100 of A-Z a-z 0-9 _ . @ -, got {name!r}")
+        status = self._fleet.config.firmware.service_status(name)
+        if status is None:
+            return 404, {"error": f"no service {name!r}; see /data/services"}
+        return 200, status
+
+    def _scan(self, body: object) -> _Reply:
+        return 200, self._fleet.scan_reply(self._index)
+
+    def _camera(self, body: object) -> _Reply:
+        return 200, _Binary("image/jpeg", self._fleet.camera_image(self._index))
+
+    def _sensor_image(self, body: object) -> _Reply:
+        return 200, _Binary("image/png", self._fleet.sensor_image(self._index))
+
+    def _inputs(self, body: object) -> _Reply:
+        if body is not None:
+            self._set_io("set_inputs", body)
+        return 200, self._fleet.inputs_reply(self._index)
+
+    def _battery(self, body: object) -> _Reply:
+        if body is not None:
+            soc = body.get("state_of_charge") if isinstance(body, dict) and set(body) == {
+                "state_of_charge"} else None
+            number = _finite_or_none(soc)
+            if number is None or not 0.0 <= number <= 1.0:
+                raise _BadRequest('expected {"state_of_charge": 0..1}')
+            self._fleet.set_state_of_charge(self._index, number)
+        return 200, self._fleet.battery_reply(self._index)
 
     def _truth(self, body: object) -> _Reply:
         return 200, self._fleet.truth_reply(self._index)
@@ -1071,8 +1518,9 @@ def main(argv: Sequence[str] | None = None,
     parser.add_argument("--scenario", required=True, help="scenario name or YAML file")
     parser.add_argument("--robots", default=None,
                         help="comma-separated robot names (default: the scenario's real robots)")
-    parser.add_argument("--base-port", type=int, default=8081,
-                        help="port of the first robot, the next robots count up (0: free ports)")
+    parser.add_argument("--base-port", "--port", dest="base_port", type=int, default=8081,
+                        help="port of the first robot, the next robots count up (0: free "
+                             "ports; 80 as on a robot, see the module's help for non-root)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to bind (default loopback only)")
     parser.add_argument("--lockstep", action="store_true",
@@ -1087,25 +1535,61 @@ def main(argv: Sequence[str] | None = None,
     parser.add_argument("--odometry-noise", type=float,
                         default=OdometryNoise.relative_noise,
                         help="relative odometry speed noise std")
+    parser.add_argument("--odometry-rate", type=float, default=None, metavar="HZ",
+                        help="odometry updates a second (default: one per control period)")
+    parser.add_argument("--odometry-counter", choices=ODOMETRY_COUNTERS,
+                        default=EmulatorConfig.odometry_counter,
+                        help="the seventh value of /data/odometry")
+    parser.add_argument("--battery-capacity", type=float, metavar="AH",
+                        default=BatteryParams.capacity / AMPERE_HOUR,
+                        help="battery capacity in Ah (small values drain it within a test)")
     parser.add_argument("--log-level", choices=LOG_LEVELS, default="WARNING",
                         help="log at this level and above to stderr (DEBUG: every request)")
     args = parser.parse_args(argv)
     configure_logging(args.log_level)
     robots = [r for r in args.robots.split(",") if r] if args.robots else None
     try:
+        if not (math.isfinite(args.battery_capacity) and args.battery_capacity > 0):
+            raise ValueError(f"--battery-capacity must be > 0 Ah, got {args.battery_capacity}")
         config = EmulatorConfig(
             odometry=OdometryNoise(relative_noise=args.odometry_noise),
             ir_noise_volts=args.ir_noise,
             distance_units=args.distance_units,
+            odometry_rate=args.odometry_rate,
+            odometry_counter=args.odometry_counter,
+            battery=BatteryParams(capacity=args.battery_capacity * AMPERE_HOUR),
         )
         run_emulator(args.scenario, robots, args.base_port, args.host, args.lockstep,
                      args.seed, config=config)
     except ValueError as exc:  # includes ScenarioError
         parser.error(str(exc))
     except OSError as exc:
-        print(f"error: cannot serve on {args.host}:{args.base_port}: {exc}", file=sys.stderr)
+        print(bind_error_help(args.host, args.base_port, exc), file=sys.stderr)
         return 1
     return 0
+
+
+def bind_error_help(host: str, port: int, exc: OSError) -> str:
+    """What to do when the emulator cannot bind ``host:port`` (the message of ``main``)."""
+    message = f"error: cannot serve on {host}:{port}: {exc}"
+    if exc.errno in (errno.EACCES, errno.EPERM) and 0 < port < 1024:
+        python = os.path.realpath(sys.executable)
+        message += (
+            f"\nPorts below 1024 need root. Either run as root:\n"
+            f"    sudo {sys.executable} -m swarmsearch_env.cli emulate ... --port {port}\n"
+            f"or let this python bind low ports (once; undo with sudo setcap -r {python}):\n"
+            f"    sudo setcap cap_net_bind_service=+ep {python}\n"
+            f"or serve above 1024 and change only the address in your script:\n"
+            f"    --port 8080 and http://127.0.0.1:8080/\n"
+            f"or keep port {port} in the script and redirect it to 8080 (with --port 8080):\n"
+            f"    sudo iptables -t nat -A OUTPUT -o lo -p tcp --dport {port} -j REDIRECT "
+            f"--to-ports 8080")
+    elif exc.errno == errno.EADDRINUSE:
+        message += ("\nSomething listens there already (another emulator, a web server?): "
+                    "stop it or choose another --port.")
+    elif exc.errno == errno.EADDRNOTAVAIL:
+        message += f"\n{host} is not an address of this machine (--host)."
+    return message
 
 
 if __name__ == "__main__":

@@ -57,6 +57,19 @@ terms of what it measured ("stopped answering" only when nothing came back;
 impossible poses"). :meth:`~RealRobotProxy.give_up` fails it for a reason the
 caller found (the env in lockstep counts silence in control periods).
 
+The battery: every ``battery_every`` poll rounds (10: once a second at 10 Hz) the
+proxy also reads ``/data/powermanagement`` (:attr:`~RealRobotProxy.battery`, a
+:class:`~swarmsearch_env.backends.rest.PowerState`). When ``batteryLow`` first
+comes, :attr:`~RealRobotProxy.battery_low` turns True (the env reports a
+``battery_low`` event) and a warning is logged; the run goes on, as on a real
+robot, whose firmware keeps driving until it shuts down. The proxy fails the
+robot with a reason that begins "battery empty" when the firmware would have
+shut it down: a voltage at or below ``shutdown_voltage`` (21.0 V: 10.5 V per
+12 V lead-acid block, 1.75 V per cell, the end-of-discharge voltage below which
+a deep discharge damages the batteries, so no firmware lets them go lower), or
+a robot that stops answering after ``batteryLow`` (its shutdown counter ran
+out: the robot switched itself off).
+
 Logging (logger ``swarmsearch_env.backends.proxy``; the client's retries on a
 fresh connection go to ``swarmsearch_env.backends.rest``): a rejected pose, a
 malformed or refused reply and a restarted counter at WARNING, timeouts,
@@ -82,16 +95,18 @@ from .rest import (
     LocalisationPose,
     MalformedReply,
     Odometry,
+    PowerState,
     RequestRejected,
     RobotinoClient,
     RobotinoError,
     RobotUnreachable,
 )
 
-__all__ = ["ARENA_TOLERANCE", "JUMP_MARGIN", "POSE_SOURCES", "ProxyReading", "RealRobotProxy",
-           "compose_pose"]
+__all__ = ["ARENA_TOLERANCE", "JUMP_MARGIN", "POSE_SOURCES", "SHUTDOWN_VOLTAGE", "ProxyReading",
+           "RealRobotProxy", "compose_pose"]
 
 POSE_SOURCES = ("odometry", "localisation")
+SHUTDOWN_VOLTAGE = 21.0  # V: a 2 x 12 V lead-acid robot is off at the latest here
 ARENA_TOLERANCE = 0.2  # m a measured centre may lie beyond the arena's walls
 JUMP_MARGIN = 0.1  # m a measured pose may move beyond max_speed x the time since the last
 ProxyReading = RobotReading  # what RealRobotProxy.reading() returns
@@ -166,7 +181,9 @@ class RealRobotProxy:
     driving). ``arena_bounds`` (xmin, xmax, ymin, ymax) and ``max_speed``
     (m/s) are what a measured pose is checked against (see the module
     docstring; None: no such check). ``distance_units``, ``pose_url`` and
-    ``sid`` go to the :class:`RobotinoClient`.
+    ``sid`` and ``odometry_counter`` go to the :class:`RobotinoClient`.
+    ``battery_every`` (poll rounds, 0: never) and ``shutdown_voltage`` (V) are the battery
+    checks of the module docstring.
     """
 
     def __init__(
@@ -185,6 +202,9 @@ class RealRobotProxy:
         command_timeout: float = 1.0,
         arena_bounds: Sequence[float] | None = None,
         max_speed: float | None = None,
+        odometry_counter: str = "sequence",
+        battery_every: int = 10,
+        shutdown_voltage: float = SHUTDOWN_VOLTAGE,
     ) -> None:
         pose = np.asarray(initial_pose, dtype=float)
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
@@ -195,6 +215,12 @@ class RealRobotProxy:
                              ("command_timeout", command_timeout)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{label} must be a positive number of seconds, got {value!r}")
+        if isinstance(battery_every, bool) or not isinstance(battery_every, int) or (
+                battery_every < 0):
+            raise ValueError(f"battery_every must be an integer >= 0, got {battery_every!r}")
+        if not (math.isfinite(shutdown_voltage) and shutdown_voltage >= 0):
+            raise ValueError(f"shutdown_voltage must be a number of volts >= 0, got "
+                             f"{shutdown_voltage!r}")
         if max_speed is not None and not (math.isfinite(max_speed) and max_speed > 0):
             raise ValueError(f"max_speed must be a positive number of m/s, got {max_speed!r}")
         bounds = None if arena_bounds is None else tuple(float(v) for v in arena_bounds)
@@ -210,7 +236,9 @@ class RealRobotProxy:
         self.arena_bounds = bounds
         self.max_speed = None if max_speed is None else float(max_speed)
         self.client = RobotinoClient(base_url, timeout, sid, distance_units=distance_units,
-                                     pose_url=pose_url)
+                                     pose_url=pose_url, odometry_counter=odometry_counter)
+        self.battery_every = battery_every
+        self.shutdown_voltage = float(shutdown_voltage)
         self._lock = threading.Lock()  # guards everything below
         self._command = (0.0, 0.0, 0.0)
         self._command_time = -math.inf
@@ -230,6 +258,9 @@ class RealRobotProxy:
         self._impossible: str | None = None  # why the latest pose was rejected
         self._failed = False
         self._failure: str | None = None
+        self._battery: PowerState | None = None
+        self._battery_low: PowerState | None = None  # the first reading with batteryLow
+        self._rounds = 0  # poll rounds, for battery_every
         self._odometry_seq = _SeqTracker()
         self._pose_seq = _SeqTracker()
         self._stats = dict.fromkeys(
@@ -283,7 +314,9 @@ class RealRobotProxy:
                 unanswered, impossible = self._unanswered_since, self._impossible_since
                 if unanswered is not None and now - unanswered > self.fail_after:
                     seen = _counted(self._bad_run)
-                    if set(self._bad_run) <= set(_UNANSWERED):
+                    if set(self._bad_run) <= set(_UNANSWERED) and self._battery_low:
+                        self._fail(self._battery_off_reason(seen))
+                    elif set(self._bad_run) <= set(_UNANSWERED):
                         self._fail(f"stopped answering (no valid reply for {self.fail_after:g} "
                                    f"s: {seen})")
                     else:
@@ -299,6 +332,33 @@ class RealRobotProxy:
         """Why the proxy failed (None while it has not)."""
         with self._lock:
             return self._failure
+
+    @property
+    def battery(self) -> PowerState | None:
+        """The latest battery reading (None before the first)."""
+        with self._lock:
+            return self._battery
+
+    @property
+    def battery_low(self) -> bool:
+        """True once the robot reported ``batteryLow`` (it stays True)."""
+        with self._lock:
+            return self._battery_low is not None
+
+    def battery_off_reason(self) -> str | None:
+        """If the robot reported batteryLow: why its silence now means an empty battery."""
+        with self._lock:
+            return self._battery_off_reason("") if self._battery_low else None
+
+    def _battery_off_reason(self, seen: str) -> str:
+        """(caller holds the lock)"""
+        low = self._battery_low
+        assert low is not None
+        counter = "" if low.shutdown_counter is None else (
+            f", shutdown counter {low.shutdown_counter}")
+        silence = f" ({seen})" if seen else ""
+        return (f"battery empty: batteryLow at {low.voltage:.2f} V{counter}, then it stopped "
+                f"answering{silence}: the firmware switched the robot off")
 
     @property
     def impossible_pose(self) -> str | None:
@@ -402,8 +462,17 @@ class RealRobotProxy:
             return False
         with self._lock:
             self._polls_since_good_pose += 1
+        with self._lock:
+            self._rounds += 1
+            ask_battery = self.battery_every > 0 and (self._rounds - 1) % self.battery_every == 0
         try:
             good = True
+            if ask_battery:
+                battery = self._ask(self.client.battery)  # slow news: not part of "good"
+                if battery is not None:
+                    self._take_battery(battery)
+                    if self.failed:
+                        return False
             if self.pose_source == "localisation":
                 pose = self._ask(self.client.pose)
                 good = pose is not None and self._take_pose(pose)
@@ -521,6 +590,20 @@ class RealRobotProxy:
         self._polls_since_good_pose = 0
         self._impossible_since, self._impossible_run, self._impossible = None, 0, None
         return True
+
+    def _take_battery(self, battery: PowerState) -> None:
+        """Note a battery reading: warn at the first batteryLow, fail at the shutdown voltage."""
+        with self._lock:
+            self._battery = battery
+            if battery.battery_low and self._battery_low is None:
+                self._battery_low = battery
+                counter = ("" if battery.shutdown_counter is None
+                           else f"; shutdown counter {battery.shutdown_counter}")
+                logger.warning("%s: battery low: %.2f V%s", self.name, battery.voltage, counter)
+            if battery.voltage <= self.shutdown_voltage and not self._failed:
+                self._fail(f"battery empty: {battery.voltage:.2f} V, at or below the "
+                           f"{self.shutdown_voltage:g} V at which the firmware switches the "
+                           "robot off")
 
     def _take_odometry(self, odometry: Odometry) -> bool:
         with self._lock:

@@ -5,9 +5,17 @@ The interface is the one a real Robotino 3/4 serves on port 80 and that
 project's shared notes): ``POST /data/omnidrive [vx, vy, omega]`` (body frame,
 m/s and rad/s), ``GET /data/odometry [x, y, phi, vx, vy, omega, seq]``,
 ``GET /data/distancesensorarray`` (9 numbers), ``GET /data/bumper
-{"value": bool}``, ``GET /data/powermanagement`` (an object with
-``batteryLow``) and, where a localisation is installed, ``GET /data/pose`` on
-port 8154.
+{"value": bool}``, ``GET /data/powermanagement`` (an object with ``voltage``
+and ``batteryLow``; :meth:`RobotinoClient.battery` reads it as a
+:class:`PowerState`) and, where a localisation is installed, ``GET /data/pose``
+on port 8154.
+
+The odometry's seventh value is a sequence number (REST_API.md) or, on some
+firmware, a timestamp: ``odometry_counter`` says which ("sequence",
+"timestamp-ms": an integer of ms, "timestamp-s": seconds, a number).
+:attr:`Odometry.seq` is then the sequence number or the timestamp in whole ms,
+either of which counts up with every update, and :attr:`Odometry.robot_time`
+the timestamp in s (None for a sequence number).
 
 Replies carry no time stamp, so every reply is stamped with
 :func:`time.monotonic` on receipt. Errors are :class:`RobotUnreachable`
@@ -43,9 +51,11 @@ from ..sensors import IRSpec, volts_to_distance
 
 __all__ = [
     "DISTANCE_UNITS",
+    "ODOMETRY_COUNTERS",
     "LocalisationPose",
     "MalformedReply",
     "Odometry",
+    "PowerState",
     "RequestRejected",
     "RobotUnreachable",
     "RobotinoClient",
@@ -53,6 +63,7 @@ __all__ = [
 ]
 
 DISTANCE_UNITS = ("metres", "volts")
+ODOMETRY_COUNTERS = ("sequence", "timestamp-ms", "timestamp-s")
 LOCALISATION_PORT = 8154  # a real Robotino serves /data/pose here (where installed)
 MAX_REPLY_BYTES = 65536  # a longer reply is not one of the small JSON documents expected
 
@@ -89,8 +100,9 @@ class Odometry:
 
     x, y (m) and phi (rad) are relative to where the odometry was last reset
     (the robot's start pose); vx, vy (m/s) and omega (rad/s) are body-frame
-    speeds; seq counts up with every odometry update; stamp is
-    ``time.monotonic()`` when the reply arrived.
+    speeds; seq counts up with every odometry update (the sequence number, or the
+    robot's timestamp in whole ms); robot_time is that timestamp in s (None when the
+    robot sends a sequence number); stamp is ``time.monotonic()`` when the reply arrived.
     """
 
     x: float
@@ -100,6 +112,26 @@ class Odometry:
     vy: float
     omega: float
     seq: int
+    stamp: float
+    robot_time: float | None = None
+
+
+@dataclass(frozen=True)
+class PowerState:
+    """One ``/data/powermanagement`` reply: the battery as the firmware sees it.
+
+    voltage (V) and battery_low are required; current (A) is NaN, shutdown_counter and
+    ext_power None, battery_type "" when the reply does not give them (the Robotino wiki
+    names only "voltage and system current"; the other keys are those of nodes written
+    against real robots, with their camelCase variants accepted). stamp as for odometry.
+    """
+
+    voltage: float
+    current: float
+    battery_low: bool
+    shutdown_counter: int | None
+    battery_type: str
+    ext_power: bool | None
     stamp: float
 
 
@@ -167,6 +199,8 @@ class RobotinoClient:
     (mapped to metres through the IR characteristic of ``ir_spec``).
     ``pose_url`` is where ``/data/pose`` is served; None means the robot's host
     on port 8154 (the emulator serves it on its own port: pass ``base_url``).
+    ``odometry_counter`` says what the odometry's seventh value is (see the module
+    docstring).
     """
 
     def __init__(
@@ -178,7 +212,11 @@ class RobotinoClient:
         distance_units: str = "metres",
         ir_spec: IRSpec | None = None,
         pose_url: str | None = None,
+        odometry_counter: str = "sequence",
     ) -> None:
+        if odometry_counter not in ODOMETRY_COUNTERS:
+            raise ValueError(f"odometry_counter must be one of {ODOMETRY_COUNTERS}, got "
+                             f"{odometry_counter!r}")
         if not (math.isfinite(timeout) and timeout > 0):
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
         if distance_units not in DISTANCE_UNITS:
@@ -189,6 +227,7 @@ class RobotinoClient:
         self.timeout = float(timeout)
         self.sid = sid
         self.distance_units = distance_units
+        self.odometry_counter = odometry_counter
         self.ir_spec = ir_spec if ir_spec is not None else IRSpec()
         self._main = _Connection(base_url, self.timeout, None)
         if pose_url is None:
@@ -249,8 +288,14 @@ class RobotinoClient:
         if not isinstance(value, list) or len(value) != 7:
             raise MalformedReply(f"/data/odometry: expected an array of 7 numbers, got {value!r}")
         x, y, phi, vx, vy, omega = _numbers(value[:6], 6, "/data/odometry")
-        seq = _sequence_number(value[6], "/data/odometry[6]")
-        return Odometry(x, y, phi, vx, vy, omega, seq, stamp)
+        if self.odometry_counter == "sequence":
+            return Odometry(x, y, phi, vx, vy, omega,
+                            _sequence_number(value[6], "/data/odometry[6]"), stamp)
+        robot = _finite(value[6], "/data/odometry[6] (a timestamp)")
+        if robot < 0:
+            raise MalformedReply(f"/data/odometry[6]: a negative timestamp {robot!r}")
+        seconds = robot / 1000.0 if self.odometry_counter == "timestamp-ms" else robot
+        return Odometry(x, y, phi, vx, vy, omega, int(round(seconds * 1000.0)), stamp, seconds)
 
     def distances(self) -> np.ndarray:
         """The 9 IR distances (9,) in metres, converted from volts if so configured."""
@@ -275,6 +320,30 @@ class RobotinoClient:
         if not isinstance(power.get("batteryLow"), bool):
             raise MalformedReply(f"/data/powermanagement: no boolean batteryLow in {value!r}")
         return power
+
+    def battery(self) -> PowerState:
+        """The battery state of ``/data/powermanagement`` (see :class:`PowerState`)."""
+        value, stamp = self._call("GET", "/data/powermanagement")
+        power = _mapping(value, "/data/powermanagement")
+        low = power.get("batteryLow")
+        if not isinstance(low, bool):
+            raise MalformedReply(f"/data/powermanagement: no boolean batteryLow in {value!r}")
+        voltage = _finite(power.get("voltage"), "/data/powermanagement.voltage")
+        current = power.get("current", power.get("system_current"))
+        counter = power.get("batteryLowShutdownCounter")
+        ext = power.get("ext_power", power.get("extPower"))
+        kind = power.get("batteryType", power.get("battery_type", ""))
+        return PowerState(
+            voltage=voltage,
+            current=math.nan if current is None else _finite(current,
+                                                             "/data/powermanagement.current"),
+            battery_low=low,
+            shutdown_counter=None if counter is None else _sequence_number(
+                counter, "/data/powermanagement.batteryLowShutdownCounter"),
+            battery_type=kind if isinstance(kind, str) else str(kind),
+            ext_power=ext if isinstance(ext, bool) else None,
+            stamp=stamp,
+        )
 
     def pose(self) -> LocalisationPose:
         """The localisation pose (``/data/pose``, port 8154 on a real robot) in the map frame."""
