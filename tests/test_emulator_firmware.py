@@ -206,6 +206,11 @@ def test_port_80_refused_says_what_to_do(monkeypatch, capsys) -> None:
     for hint in ("sudo", "setcap cap_net_bind_service=+ep", "--port 8080",
                  "iptables -t nat -A OUTPUT -o lo -p tcp --dport 80 -j REDIRECT"):
         assert hint in said
+    with pytest.raises(SystemExit):
+        emulator_module.main(["--help"], prog="swarmsearch emulate")
+    helped = capsys.readouterr().out
+    assert "swarmsearch emulate --scenario paper-arena --robots robot_1 --port 80" in helped
+    assert "setcap cap_net_bind_service=+ep" in helped and "iptables" in helped
     used = OSError(errno.EADDRINUSE, "Address already in use")
     assert "another --port" in emulator_module.bind_error_help("127.0.0.1", 8081, used)
 

@@ -1508,19 +1508,33 @@ def run_emulator(
             signal.signal(signal.SIGTERM, previous)
 
 
+PORT_80_HELP = """\
+a lab's script, as on a robot (port 80), with only its address changed to 127.0.0.1:
+  %(prog)s --scenario paper-arena --robots robot_1 --port 80
+ports below 1024 need root; otherwise one of:
+  sudo "$(command -v python)" -m swarmsearch_env.cli emulate ... --port 80
+  sudo setcap cap_net_bind_service=+ep "$(readlink -f "$(command -v python)")"   (once)
+  --port 8080, and 127.0.0.1:8080 as the script's address
+  --port 8080, and: sudo iptables -t nat -A OUTPUT -o lo -p tcp --dport 80 \\
+                      -j REDIRECT --to-ports 8080
+(python -m pydoc swarmsearch_env.backends.emulator: the whole recipe)"""
+
+
 def main(argv: Sequence[str] | None = None,
          prog: str = "python -m swarmsearch_env.backends.emulator") -> int:
     """Command line entry point; returns the exit status (``prog`` names it in the help)."""
     parser = argparse.ArgumentParser(
         prog=prog,
         description="Serve emulated Robotinos over their REST interface (one port per robot).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=PORT_80_HELP,
     )
     parser.add_argument("--scenario", required=True, help="scenario name or YAML file")
     parser.add_argument("--robots", default=None,
                         help="comma-separated robot names (default: the scenario's real robots)")
     parser.add_argument("--base-port", "--port", dest="base_port", type=int, default=8081,
                         help="port of the first robot, the next robots count up (0: free "
-                             "ports; 80 as on a robot, see the module's help for non-root)")
+                             "ports; 80 as on a robot: see below)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to bind (default loopback only)")
     parser.add_argument("--lockstep", action="store_true",
