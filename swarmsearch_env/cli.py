@@ -272,7 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--backend", choices=["local", "ray"], default="local",
                        help="local processes or Ray tasks (default: %(default)s)")
     sweep.add_argument("--address", default=None,
-                       help="Ray cluster address (default: a running or new local Ray)")
+                       help="Ray cluster to run on, HEAD_IP:PORT as 'ray start --head' "
+                            "printed; this swarmsearch_env is shipped to its workers (default: "
+                            "a running or new local Ray)")
     sweep.add_argument("--workers", type=positive_int, default=None,
                        help="worker processes; 1 runs in this process (default: all cores, "
                             "or the Ray cluster's CPUs)")

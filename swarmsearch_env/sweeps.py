@@ -45,6 +45,12 @@ those episodes again).
 
 Policies are names of :data:`swarmsearch_env.policies.POLICIES` or
 ``import:module:factory``, a callable ``factory(env, **params) -> policy``.
+
+On a Ray cluster (``--address``) the driver ships its swarmsearch_env to the workers
+and the text of the spec's scenario files with every task; the module of an
+``import:`` policy must be installed on every node. A task whose worker or node
+dies is run again on another (up to :data:`RAY_MAX_RETRIES` times), so a lost node
+costs only its running episodes' time; rows are written as they arrive.
 """
 
 from __future__ import annotations
@@ -62,6 +68,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import traceback
@@ -76,7 +83,14 @@ from typing import Any
 import numpy as np
 
 from .faults import KINDS as FAULT_KINDS
-from .scenario import Scenario, get_scenario, load_yaml, scenario_from_dict, scenario_to_dict
+from .scenario import (
+    Scenario,
+    ScenarioError,
+    get_scenario,
+    load_yaml,
+    scenario_from_dict,
+    scenario_to_dict,
+)
 
 GRID_AXES = ("scenario", "n_robots", "policy", "fault_kind", "fault_fraction")
 LAYOUTS = ("scenario", "per_seed")
@@ -363,9 +377,17 @@ def _import_factory(name: str) -> Callable[..., Any]:
 
 
 # ------------------------------------------------------------------------------ one episode
-def task_scenario(params: Mapping[str, Any]) -> Scenario:
-    """The scenario of one episode: layout, max_time and faults of its cell applied."""
-    base = get_scenario(params["scenario"])
+def task_scenario(params: Mapping[str, Any], scenario_yaml: str | None = None) -> Scenario:
+    """The scenario of one episode: layout, max_time and faults of its cell applied.
+
+    ``scenario_yaml`` is the text of the cell's scenario file, read by the driver, for
+    a worker on a machine that does not have the file.
+    """
+    if scenario_yaml is None:
+        base = get_scenario(params["scenario"])
+    else:
+        source = str(params["scenario"])
+        base = scenario_from_dict(load_yaml(scenario_yaml, source, ScenarioError), source)
     n = params["n_robots"]
     if params["layout"] == "per_seed":
         base = base.with_robots(n or len(base.robots), int(params["seed"]))
@@ -422,7 +444,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {"key": task["key"], "sweep": task["sweep"], **flatten(params),
                            **code_version()}
     try:
-        scenario = task_scenario(params)
+        scenario = task_scenario(params, task.get("scenario_yaml"))
         env = parallel_env(scenario, **params["env_options"])
         policy = make_task_policy(params["policy"], env, params["policy_params"])
         result = run_episode(env, policy, int(params["seed"]))
@@ -803,17 +825,27 @@ def _import_ray() -> Any:
     return ray
 
 
+RAY_MAX_RETRIES = 3  # a task whose worker process or node dies runs again, up to 3 times
+
+
 def _run_ray(tasks: list[dict[str, Any]], workers: int | None, address: str | None,
              on_row: Callable[[dict[str, Any]], None]) -> None:
     """Ray tasks on a running instance, a cluster at ``address``, or a new local instance.
 
-    On a cluster, swarmsearch must be importable by the workers (installed there).
+    To a cluster the driver ships its own swarmsearch_env (:func:`ray_runtime_env`), so
+    the other machines need Ray and swarmsearch's dependencies, not swarmsearch. A task
+    whose worker process or node dies is run again elsewhere (``max_retries``); rows are
+    written as they arrive, so a sweep killed with its driver resumes from the file.
     """
     ray = _import_ray()
     started = False
+    shipped = False
     if not ray.is_initialized():
         if address:
-            ray.init(address=address)
+            with tempfile.TemporaryDirectory(prefix="swarmsearch-ray-") as empty:
+                ray.init(address=address, log_to_driver=False,
+                         runtime_env=ray_runtime_env(empty))
+            shipped = True
         else:
             here = str(Path(__file__).resolve().parent.parent)
             path = os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])
@@ -821,11 +853,16 @@ def _run_ray(tasks: list[dict[str, Any]], workers: int | None, address: str | No
                      runtime_env={"env_vars": {"PYTHONPATH": path}})
         started = True
     try:
-        remote = ray.remote(num_cpus=1, max_retries=1)(run_task)
-        slots = max(1, int(workers or ray.cluster_resources().get("CPU", 1)))
-        queue = deque(tasks)
+        # run_task never raises (an episode's exception is its error row): retry only on
+        # the loss of its worker or node, never on an exception
+        remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES,
+                            retry_exceptions=False)(run_task)
+        version = code_version()  # the shipped code is the driver's
+        queue = deque(_with_scenario_files(tasks))
         running: dict[Any, dict[str, Any]] = {}
         while queue or running:
+            # two tasks per CPU in flight, counting the CPUs now (nodes come and go)
+            slots = max(1, int(workers or ray.cluster_resources().get("CPU", 1)))
             while queue and len(running) < 2 * slots:
                 task = queue.popleft()
                 running[remote.remote(task)] = task
@@ -833,12 +870,44 @@ def _run_ray(tasks: list[dict[str, Any]], workers: int | None, address: str | No
             for ref in finished:
                 task = running.pop(ref)
                 try:
-                    on_row(ray.get(ref))
+                    row = ray.get(ref)
                 except ray.exceptions.RayError as exc:
-                    on_row(_error_row(task, f"ray: {type(exc).__name__}: {exc}"[:2000]))
+                    row = _error_row(task, f"ray: {type(exc).__name__}: {exc}"[:2000])
+                on_row({**row, **version} if shipped else row)
     finally:
         if started:
             ray.shutdown()
+
+
+def ray_runtime_env(working_dir: str) -> dict[str, Any]:
+    """The runtime environment that ships this swarmsearch_env to a cluster's workers.
+
+    ``py_modules`` uploads the package folder; the workers import it from Ray's
+    runtime-env cache. ``working_dir`` must be an empty folder: without one, Ray puts
+    the driver's current folder first on the workers' path, and a checkout at that
+    path on another machine would be imported instead of the shipped code.
+    """
+    package = str(Path(__file__).resolve().parent)
+    return {"py_modules": [package], "working_dir": working_dir,
+            "excludes": ["__pycache__/", "*.pyc"]}
+
+
+def _with_scenario_files(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Tasks carrying the text of their scenario files, which other machines lack."""
+    texts: dict[str, str] = {}
+    out = []
+    for task in tasks:
+        name = task["params"]["scenario"]
+        if _is_scenario_file(name):
+            if name not in texts:
+                texts[name] = Path(name).read_text(encoding="utf-8")
+            task = {**task, "scenario_yaml": texts[name]}
+        out.append(task)
+    return out
+
+
+def _is_scenario_file(name: str) -> bool:
+    return name.endswith((".yaml", ".yml")) or Path(name).is_file()
 
 
 # ------------------------------------------------------------------------------ report

@@ -364,3 +364,192 @@ def test_killing_the_sweep_process_ends_its_workers(tmp_path: Path) -> None:
                 os.kill(w, signal.SIGKILL)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_an_episode_of_a_scenario_file_runs_where_the_file_is_not(tmp_path: Path) -> None:
+    """Ray tasks carry their scenario file's text: a cluster's other machines lack the file."""
+    from swarmsearch_env.scenario import get_scenario, save_scenario
+    from swarmsearch_env.sweeps import _with_scenario_files, run_task
+
+    path = tmp_path / "mine.yaml"
+    save_scenario(get_scenario("open-arena"), path)
+    d = spec_dict(seeds=1)
+    d["grid"] = {**d["grid"], "scenario": str(path), "n_robots": [2], "fault_fraction": [0.5]}
+    (task,) = sweep_spec_from_dict(d).tasks()
+    here = run_task(task)
+    (shipped,) = _with_scenario_files([task])
+    path.unlink()  # as on a machine without the file
+    assert run_task(task)["status"] == "error"
+    there = run_task(shipped)
+    assert there["status"] == "ok" and there["key"] == task["key"]
+    assert by_key([there]) == by_key([here])
+
+
+# ------------------------------------------------------------------------------ a Ray cluster
+def _free_port(host: str) -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def _session(sid: int) -> list[int]:
+    """Pids of the live processes of session ``sid`` (a Ray node started in its own)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            fields = stat[stat.rfind(")") + 2:].split()
+            if int(fields[3]) == sid and fields[0] != "Z":
+                found.append(int(entry.name))
+    return found
+
+
+def _kill_node(node: subprocess.Popen) -> None:
+    """SIGKILL every process of a node: ``ray start``, raylet, agents and workers."""
+    for pid in _session(node.pid):
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    node.wait(timeout=30)
+
+
+def _running_task(node: subprocess.Popen) -> bool:
+    """Whether a worker of ``node`` is running an episode (Ray titles it ray::run_task)."""
+    for pid in _session(node.pid):
+        with contextlib.suppress(OSError):
+            if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::run_task"):
+                return True
+    return False
+
+
+@pytest.fixture
+def ray_cluster() -> Any:
+    """A head (127.0.0.2) and a worker node (127.0.0.3), separate ``ray start`` processes.
+
+    Two loopback addresses stand for two machines. The nodes' Python has no PYTHONPATH
+    and runs in a temporary folder: swarmsearch_env reaches their workers only as the
+    sweep ships it. Yields (address, head, worker); every process of both is killed after.
+    """
+    import tempfile
+
+    pytest.importorskip("ray")
+    ray_cli = Path(sys.executable).with_name("ray")
+    if not sys.platform.startswith("linux") or not ray_cli.exists():
+        pytest.skip("needs Linux (127.0.0.2, /proc) and the ray command beside python")
+    folder = tempfile.mkdtemp(prefix="ssray-")  # short: Ray's socket paths lie under it
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["RAY_USAGE_STATS_ENABLED"] = "0"
+    port = _free_port("127.0.0.2")
+    address = f"127.0.0.2:{port}"
+    common = ["--num-cpus=1", "--disable-usage-stats", "--block"]
+    nodes: list[subprocess.Popen] = []
+
+    def start(args: list[str], log: str) -> subprocess.Popen:
+        with open(Path(folder) / log, "wb") as out:
+            node = subprocess.Popen([str(ray_cli), "start", *args, *common], cwd=folder,
+                                    env=env, stdout=out, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+        nodes.append(node)
+        deadline = time.monotonic() + 90
+        while b"Ray runtime started" not in (Path(folder) / log).read_bytes():
+            assert node.poll() is None and time.monotonic() < deadline, \
+                (Path(folder) / log).read_text(errors="replace")
+            time.sleep(0.2)
+        return node
+
+    try:
+        head = start(["--head", "--node-ip-address=127.0.0.2", f"--port={port}",
+                      f"--ray-client-server-port={_free_port('127.0.0.2')}",
+                      f"--dashboard-port={_free_port('127.0.0.1')}",
+                      "--include-dashboard=false", f"--temp-dir={folder}"], "head.log")
+        worker = start([f"--address={address}", "--node-ip-address=127.0.0.3"], "worker.log")
+        yield address, head, worker
+    finally:
+        for node in reversed(nodes):
+            _kill_node(node)
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _shipped_code() -> dict[str, str]:
+    """Where this worker imported swarmsearch_env from, and the text of its sweeps.py."""
+    import ray
+
+    import swarmsearch_env.sweeps
+
+    return {"node": ray.get_runtime_context().get_node_id(),
+            "file": swarmsearch_env.__file__,
+            "sweeps": Path(swarmsearch_env.sweeps.__file__).read_text()}
+
+
+def test_a_sweep_on_a_cluster_ships_its_code_and_survives_a_node_lost_mid_sweep(
+        ray_cluster: Any, tmp_path: Path) -> None:
+    import tempfile
+
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    import swarmsearch_env
+    from swarmsearch_env.sweeps import ray_runtime_env
+
+    address, head, worker = ray_cluster
+    # the workers of both nodes import the driver's code from Ray's runtime-env cache
+    with tempfile.TemporaryDirectory() as empty:
+        ray.init(address=address, log_to_driver=False, runtime_env=ray_runtime_env(empty))
+    try:
+        deadline = time.monotonic() + 60
+        while len([n for n in ray.nodes() if n["Alive"]]) < 2:
+            assert time.monotonic() < deadline, "the worker node never joined"
+            time.sleep(0.2)
+        # by value: the workers cannot import this test module
+        ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+        where = ray.remote(num_cpus=1)(_shipped_code)
+        reports = ray.get([where.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+            n["NodeID"], soft=False)).remote() for n in ray.nodes() if n["Alive"]])
+    finally:
+        ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+        ray.shutdown()
+    checkout = Path(swarmsearch_env.__file__).resolve().parent
+    ours = (checkout / "sweeps.py").read_text()
+    assert len({r["node"] for r in reports}) == 2
+    for report in reports:
+        assert "runtime_resources" in report["file"] and "py_modules" in report["file"], report
+        assert not Path(report["file"]).resolve().is_relative_to(checkout.parent)
+        assert report["sweeps"] == ours
+
+    # a sweep by the command, whose worker node is killed while it runs an episode
+    d = spec_dict(seeds=4, max_time=20.0)
+    d["grid"] = {**d["grid"], "policy": ["random-walk"], "n_robots": [3]}
+    spec_path = tmp_path / "spec.yaml"
+    spec_path.write_text(yaml.safe_dump(d))
+    spec = load_sweep_spec(spec_path)
+    out = tmp_path / "cluster.jsonl"
+    env = {**os.environ, "PYTHONPATH": str(checkout.parent), "RAY_USAGE_STATS_ENABLED": "0"}
+    start = time.monotonic()
+    driver = subprocess.Popen(
+        [sys.executable, "-m", "swarmsearch_env.cli", "sweep", str(spec_path), "--out",
+         str(out), "--backend", "ray", "--address", address], cwd=checkout.parent, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        while not _running_task(worker):
+            assert driver.poll() is None and time.monotonic() - start < 120, \
+                driver.communicate()[1].decode(errors="replace")[-3000:]
+            time.sleep(0.02)
+        _kill_node(worker)
+        rows_at_kill = out.read_text().count("\n") if out.exists() else 0
+        _, err = driver.communicate(timeout=180)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.wait()
+    assert driver.returncode == 0, err.decode(errors="replace")[-3000:]
+    assert rows_at_kill < 8
+    uninterrupted = run_sweep(spec, tmp_path / "local.jsonl", workers=1, progress=False)
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert all(r["status"] == "ok" for r in rows)
+    assert by_key(rows) == by_key(uninterrupted.rows)
