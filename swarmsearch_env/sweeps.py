@@ -935,8 +935,35 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "search_time_mean": float(times.mean()) if times.size else None,
             "search_time_median": float(np.median(times)) if times.size else None,
             "failed_mean": float(np.mean([r.get("n_failed", 0) for r in ok])) if ok else None,
+            "realised_fraction": _mean_realised(ok),
         })
     return table
+
+
+def realised_fraction(row: Mapping[str, Any]) -> float | None:
+    """The share of the swarm that the cell's fault hit in this run, or None if unknown.
+
+    The scheduled fraction is rounded to whole robots, and a robot due to fail after
+    the search ended never does: the robots that dropped out (the row's ``failed``) for
+    dropout, the robots whose fault of the cell's kind started (``fault_events``) else.
+    """
+    n = row.get("n_robots")
+    if not n:
+        return None
+    if row.get("fault_kind") == "dropout":
+        failed = row.get("failed")
+        return None if failed is None else len(set(json.loads(failed))) / n
+    events = row.get("fault_events")
+    if events is None:
+        return None
+    hit = {e.get("robot") for e in json.loads(events)
+           if e.get("kind") == row.get("fault_kind") and e.get("phase") == "start"}
+    return len(hit) / n
+
+
+def _mean_realised(rows: Sequence[Mapping[str, Any]]) -> float | None:
+    values = [v for v in map(realised_fraction, rows) if v is not None]
+    return float(np.mean(values)) if values and len(values) == len(rows) else None
 
 
 def _sort_key(value: Any) -> tuple:
@@ -963,11 +990,19 @@ def _fmt(value: Any) -> str:
 def markdown_table(table: Sequence[Mapping[str, Any]]) -> str:
     """The summary as a Markdown table."""
     columns = [*_GROUP, "episodes", "errors", "success_rate", "success_lo95", "success_hi95",
-               "search_time_mean", "search_time_median", "failed_mean"]
+               "search_time_mean", "search_time_median", "failed_mean", "realised_fraction"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for line in table:
         lines.append("| " + " | ".join(_fmt(line.get(c)) for c in columns) + " |")
     return "\n".join(lines) + "\n"
+
+
+_MARKERS = "osD^vP"
+_DASHES = ("-", "--", "-.", ":")
+
+
+def _column(group: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
+    return np.array([np.nan if g[name] is None else g[name] for g in group], dtype=float)
 
 
 def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[str],
@@ -994,33 +1029,51 @@ def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[s
         lines.setdefault((line["scenario"], line["fault_kind"], line["n_robots"],
                           line["policy"]), []).append(line)
     several = {i: len({k[i] for k in lines}) > 1 for i in range(2)}
-    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4.2))
-    for (scenario, kind, n, policy), group in lines.items():
-        x = np.array([100 * g["fault_fraction"] for g in group])
-        rate = np.array([np.nan if g["success_rate"] is None else g["success_rate"]
-                         for g in group])
-        low = np.array([np.nan if g["success_lo95"] is None else g["success_lo95"]
-                        for g in group])
-        high = np.array([np.nan if g["success_hi95"] is None else g["success_hi95"]
-                         for g in group])
+    realised = all(g["realised_fraction"] is not None for group in lines.values()
+                   for g in group)
+    # lines that coincide (policies that both always find the target) must both show:
+    # each line is shifted sideways by its own small offset and has its own marker and dash
+    where = {key: 100 * _column(group, "realised_fraction" if realised else "fault_fraction")
+             for key, group in lines.items()}
+    span = max([float(x.max()) for x in where.values()] + [1.0])
+    step = 0.012 * span if len(lines) > 1 else 0.0
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4.6))
+    for k, ((scenario, kind, n, policy), group) in enumerate(lines.items()):
+        x = where[scenario, kind, n, policy] + step * (k - (len(lines) - 1) / 2)
+        rate = _column(group, "success_rate")
+        low, high = _column(group, "success_lo95"), _column(group, "success_hi95")
         label = f"{policy}, {n if n is not None else 'scenario'} robots"
         label += f", {scenario}" if several[0] else ""
         label += f", {kind}" if several[1] else ""
+        style = {"marker": _MARKERS[k % len(_MARKERS)], "ls": _DASHES[k % len(_DASHES)],
+                 "color": f"C{k % 10}", "mfc": "white" if k % 2 else None, "label": label}
         ax_s.errorbar(x, 100 * rate, yerr=[100 * (rate - low), 100 * (high - rate)],
-                      marker="o", capsize=3, label=label)
-        t = np.array([np.nan if g["search_time_mean"] is None else g["search_time_mean"]
-                      for g in group])
-        ax_t.plot(x, t, marker="o", label=label)
-    ax_s.set_xlabel("failed robots, % of the swarm")
-    ax_s.set_ylabel("success rate, % (95 % interval)")
-    ax_s.set_ylim(-2, 102)
-    ax_t.set_xlabel("failed robots, % of the swarm")
-    ax_t.set_ylabel("mean search time of successful runs, s")
+                      capsize=3, **style)
+        ax_t.plot(x, _column(group, "search_time_mean"), **style)
+    xlabel = ("robots that failed, % of the swarm (mean of the runs)" if realised
+              else "robots scheduled to fail, % of the swarm")
     for ax in (ax_s, ax_t):
+        ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
-    ax_s.legend(fontsize=8)
+    ax_s.set_ylabel("success rate, % (95 % interval)")
+    ax_s.set_ylim(-2, 104)
+    ax_t.set_ylabel("mean search time of successful runs, s")
+    ax_t.set_ylim(bottom=0)
+    ax_s.legend(fontsize=8, loc="lower left")
+    notes = []
+    if realised:
+        scheduled = ", ".join(f"{100 * f:g}" for f in sorted({g["fault_fraction"] for g in table}))
+        notes.append(f"x: the share of the swarm that failed, mean of each cell's runs "
+                     f"(scheduled: {scheduled} %, rounded to whole robots; a robot due to "
+                     "fail after the search ended never does).")
+    if step:
+        shift = step * (len(lines) - 1) / 2
+        notes.append(f"Each line is shifted sideways by up to \u00b1{shift:.2g} points, so "
+                     "that lines that coincide both show.")
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05 if notes else 0, 1, 1))
+    if notes:
+        fig.text(0.01, 0.01, "\n".join(notes), fontsize=7, color="0.3")
     fig.savefig(paths["plot"], dpi=120)
     plt.close(fig)
     return paths

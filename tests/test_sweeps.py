@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from PIL import Image
 
 from swarmsearch_env.cli import main as cli_main
 from swarmsearch_env.sweeps import (
@@ -203,21 +204,53 @@ def test_report_plot_and_tables(tmp_path: Path) -> None:
         for frac in (0.0, 0.5):
             for seed in range(4):
                 win = policy == "a" or frac == 0.0 or seed < 2
+                n_out = 2 if frac and seed == 0 else int(8 * frac)  # seed 0: found first
+                failed = [f"robot_{i}" for i in range(n_out)]
                 rows.append({"key": f"{policy}{frac}{seed}", "scenario": "s",
                              "fault_kind": "dropout", "n_robots": 8, "policy": policy,
-                             "fault_fraction": frac,
+                             "fault_fraction": frac, "failed": json.dumps(failed),
                              "seed": seed, "status": "ok", "success": win,
-                             "search_time": 10.0 + seed if win else None, "n_failed": 4 * frac})
+                             "search_time": 10.0 + seed if win else None,
+                             "n_failed": len(failed)})
     rows.append({**rows[0], "key": "err", "status": "error", "success": None})
     table = summarize(rows)
     cell = {(t["policy"], t["fault_fraction"]): t for t in table}
     assert cell[("b", 0.5)]["success_rate"] == 0.5 and cell[("b", 0.5)]["episodes"] == 4
     assert cell[("a", 0.0)]["errors"] == 1 and cell[("a", 0.0)]["success_rate"] == 1.0
     assert cell[("a", 0.0)]["success_lo95"] < 1.0 == cell[("a", 0.0)]["success_hi95"]
+    # 4 of 8 robots scheduled to fail, 2 in the first seed's run
+    assert cell[("b", 0.5)]["realised_fraction"] == (2 + 3 * 4) / 4 / 8
+    assert cell[("b", 0.0)]["realised_fraction"] == 0.0
     paths = write_report(rows, tmp_path / "report")
     assert paths["plot"].stat().st_size > 10_000
     assert "| s | dropout | 8 | b | 0.5 | 4 | 0 | 0.5 |" in paths["markdown"].read_text()
     assert paths["csv"].read_text().splitlines()[0].startswith("scenario,fault_kind,n_robots")
+
+
+def test_the_report_shows_lines_that_coincide_and_counts_the_robots_that_did_fail(
+        tmp_path: Path) -> None:
+    rows = []
+    for policy in ("a", "b"):  # the same results: both always find the target
+        for frac in (0.0, 0.5):
+            for seed in range(3):
+                events = [{"time": 1.0, "robot": f"robot_{i}", "kind": "sensor",
+                           "phase": phase} for i in range(int(4 * frac)) for phase in
+                          ("start", "end")]
+                rows.append({"key": f"{policy}{frac}{seed}", "scenario": "s",
+                             "fault_kind": "sensor", "n_robots": 4, "policy": policy,
+                             "fault_fraction": frac, "failed": "[]",
+                             "fault_events": json.dumps(events), "seed": seed, "status": "ok",
+                             "success": True, "search_time": 10.0, "n_failed": 0})
+    cell = {(t["policy"], t["fault_fraction"]): t for t in summarize(rows)}
+    assert cell[("a", 0.5)]["realised_fraction"] == 0.5  # sensor faults: from the events
+    image = np.asarray(Image.open(write_report(rows, tmp_path)["plot"]).convert("RGB"), float)
+
+    def pixels(color: str) -> int:
+        rgb = np.array([int(color[i:i + 2], 16) for i in (1, 3, 5)], float)
+        return int((np.abs(image - rgb).sum(axis=2) < 60).sum())
+
+    first, second = pixels("#1f77b4"), pixels("#ff7f0e")  # tab10's C0 and C1
+    assert first > 0.4 * second and second > 0.4 * first, (first, second)
 
 
 def test_ray_backend_gives_the_same_rows_as_local(tmp_path: Path) -> None:
