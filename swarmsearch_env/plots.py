@@ -7,6 +7,7 @@ A robot that dropped out is marked where and when it stopped.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -125,35 +126,74 @@ def plot_trajectories(result: EpisodeResult, path: str | Path, scenario: Scenari
     return path
 
 
-def plot_velocities(result: EpisodeResult, path: str | Path) -> Path:
-    """Global x and y velocity of every robot over time, one panel per robot, one scale
-    for all; the time a robot dropped out is marked in its panel."""
+MAX_VELOCITY_PANELS = 32  # more robots than this: the figure shows a selection, and says so
+_PANELS_PER_COLUMN = 8
+
+
+def velocity_robots(result: EpisodeResult, limit: int = MAX_VELOCITY_PANELS) -> list[int]:
+    """The robots (indices) whose velocities are drawn: all, or ``limit`` of them.
+
+    The real robots and those that dropped out come first, then the lowest-numbered.
+    """
     n = len(result.agents)
-    fig, axes = plt.subplots(n, 1, figsize=(8, 1.5 * n + 1.0), sharex=True, sharey=True,
-                             squeeze=False)
+    if n <= limit:
+        return list(range(n))
     dropped = dropout_times(result)
-    for i in range(n):
-        ax = axes[i, 0]
+    first = [i for i in range(n) if result.kinds[i] == "real" or i in dropped]
+    rest = [i for i in range(n) if i not in first]
+    return sorted((first + rest)[:limit])
+
+
+def plot_velocities(result: EpisodeResult, path: str | Path,
+                    max_robots: int = MAX_VELOCITY_PANELS) -> Path:
+    """Global x and y velocity of every robot over time, one panel per robot, one scale
+    for all; the time a robot dropped out is marked in its panel.
+
+    Panels fill columns of at most 8, so that 32 robots still make a readable figure
+    of at most 16 x 12 inches; of more than ``max_robots`` robots only that many are
+    drawn (:func:`velocity_robots`), as the title says.
+    """
+    shown = velocity_robots(result, max_robots)
+    n = len(shown)
+    cols = math.ceil(n / _PANELS_PER_COLUMN)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(min(16.0, 4.0 + 4.0 * cols), 1.35 * rows + 1.3),
+                             sharex=True, sharey=True, squeeze=False)
+    dropped = dropout_times(result)
+    for k, i in enumerate(shown):
+        ax = axes[k % rows, k // rows]  # down the columns: robot order reads top to bottom
         ax.plot(result.times, result.velocities[:, i, 0], lw=1.0, color="C0")
         ax.plot(result.times, result.velocities[:, i, 1], lw=1.0, color="C1")
         ax.axhline(0.0, color="0.6", lw=0.5)
-        ax.set_ylabel("m/s", fontsize=8)
+        if k // rows == 0:
+            ax.set_ylabel("m/s", fontsize=8)
+        ax.tick_params(labelsize=7)
         ax.set_title(robot_label(result, i), fontsize=8, loc="left", pad=2)
         if i in dropped:
             ax.axvline(dropped[i], color="k", ls="--", lw=0.9)
-            ax.annotate(f" dropped out at {dropped[i]:.0f} s", (dropped[i], 1.0),
-                        xycoords=("data", "axes fraction"), va="top", fontsize=7)
-    axes[-1, 0].set_xlabel("time (s)")
-    axes[-1, 0].set_xlim(result.times[0], result.times[-1])
+            late = dropped[i] > result.times[0] + 0.6 * (result.times[-1] - result.times[0])
+            text = f"dropped out at {dropped[i]:.0f} s"  # left of the line if it is late
+            ax.annotate(f"{text} " if late else f" {text}", (dropped[i], 1.0),
+                        xycoords=("data", "axes fraction"), va="top",
+                        ha="right" if late else "left", fontsize=7)
+        if k % rows == rows - 1 or k == n - 1:  # the lowest panel of its column
+            ax.set_xlabel("time (s)", fontsize=8)
+            ax.tick_params(labelbottom=True)
+    for k in range(n, rows * cols):
+        axes[k % rows, k // rows].set_visible(False)
+    axes[0, 0].set_xlim(result.times[0], result.times[-1])
     handles = [Line2D([], [], color="C0", label="$v_x$"), Line2D([], [], color="C1",
                                                                  label="$v_y$")]
     if dropped:
         handles.append(Line2D([], [], color="k", ls="--", lw=0.9, label="dropped out"))
     fig.legend(handles=handles, loc="upper right", ncol=len(handles), fontsize=8)
     real = any(k == "real" for k in result.kinds)
-    fig.suptitle(f"{result.metrics.get('scenario', '')}: global velocities of the robots"
-                 + (" (the real robots' measured)" if real else ""), x=0.02, ha="left",
-                 fontsize=10)
+    title = (f"{result.metrics.get('scenario', '')}: global velocities of the robots"
+             + (" (the real robots' measured)" if real else ""))
+    if n < len(result.agents):
+        title += (f"\n{n} of {len(result.agents)} robots shown: the real and dropped-out "
+                  "ones first, then the lowest-numbered")
+    fig.suptitle(title, x=0.02, ha="left", fontsize=10)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)

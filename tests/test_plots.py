@@ -50,3 +50,33 @@ def test_figures_name_emulated_robots_and_mark_the_dropped_out_one(tmp_path) -> 
                  plot_velocities(result, tmp_path / "v.png")):
         image = np.asarray(Image.open(path))
         assert image.shape[0] > 300 and image.std() > 10
+
+
+def _swarm(n: int, dropped: dict[int, float], real: tuple[int, ...] = ()) -> EpisodeResult:
+    times = np.arange(201) * 0.1
+    rng = np.random.default_rng(0)
+    poses = np.cumsum(rng.normal(0, 0.01, (201, n, 3)), axis=0)
+    agents = [f"robot_{i + 1}" for i in range(n)]
+    faults = [{"time": t, "robot": agents[i], "kind": "dropout", "phase": "start"}
+              for i, t in dropped.items()]
+    metrics = {"scenario": "big", "failed": [agents[i] for i in dropped], "faults": faults}
+    return EpisodeResult(metrics=metrics, times=times, poses=poses,
+                         velocities=np.gradient(poses, 0.1, axis=0), agents=agents,
+                         kinds=["real" if i in real else "sim" for i in range(n)],
+                         target=np.zeros(2), wall_time=0.0)
+
+
+def test_the_velocity_figure_of_32_robots_stays_one_readable_page(tmp_path) -> None:
+    small = Image.open(plot_velocities(_swarm(4, {}), tmp_path / "4.png")).size
+    size = Image.open(plot_velocities(_swarm(32, {2: 5.0, 29: 19.0}), tmp_path / "32.png")).size
+    assert size[0] <= 16 * 110 and size[1] <= 13 * 110  # was 8 x 49 inches
+    # a panel per robot, about as tall as with 4 robots: 8 rows of 4 columns
+    assert size[1] / 8 > 0.6 * small[1] / 4
+
+
+def test_of_more_than_32_robots_the_real_and_dropped_out_ones_are_drawn() -> None:
+    from swarmsearch_env.plots import velocity_robots
+
+    assert velocity_robots(_swarm(32, {})) == list(range(32))
+    chosen = velocity_robots(_swarm(40, {36: 3.0}, real=(39,)))
+    assert len(chosen) == 32 and {36, 39} <= set(chosen) and chosen == sorted(chosen)
