@@ -173,7 +173,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print("failed: " + "; ".join(f"{a}" + (f" ({reasons[a]})" if a in reasons else "")
                                      for a in m["failed"]))
     print(f"wrote {args.out}/metrics.json, trajectories.png, velocities.png"
-          + ("" if args.no_video else ", search.gif"))
+          + ("" if args.no_video else f", search.gif ({m['video_speed']:.3g}x real time)"))
     return 0
 
 

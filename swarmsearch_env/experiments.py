@@ -134,31 +134,51 @@ def _run_episode(env: SwarmSearchEnv, policy: Any, seed: int, record_frames: boo
     )
 
 
+def gif_frame_duration(fps: float) -> int:
+    """The ms a GIF shows each frame at ``fps``: whole 10 ms (GIF's unit), at least 20 ms.
+
+    Browsers show frames of less than 20 ms for 100 ms, so faster is not faster.
+    """
+    return max(20, 10 * round(100.0 / fps))
+
+
 def write_video(frames: list[np.ndarray], path: str | Path, fps: int, *,
-                progress: bool = False) -> Path:
+                seconds_per_frame: float | None = None, progress: bool = False) -> Path:
     """Write frames as MP4 (when an ffmpeg plugin is installed) or else as an animated GIF.
 
-    ``progress`` shows a bar over the frames (a GIF's frames are converted to 256
-    colours one by one, ~50 ms each, before the file is written).
+    With ``seconds_per_frame`` (of the episode, between frames) every frame states its
+    playback speed, "5x real time", as the file plays it: a GIF's frames last
+    :func:`gif_frame_duration` ms. ``progress`` shows a bar over the frames (a GIF's
+    frames are converted to 256 colours one by one, ~50 ms each, before the file is
+    written).
     """
     import imageio.v3 as iio
 
+    from .render import caption
+
     path = Path(path)
+
+    def stamped(seconds_per_shown_frame: float) -> list[np.ndarray]:
+        if seconds_per_frame is None:
+            return frames
+        speed = f"{seconds_per_frame / seconds_per_shown_frame:.3g}x real time"
+        return [caption(frame, speed) for frame in frames]
+
     if path.suffix == ".mp4":
         try:
-            iio.imwrite(path, np.stack(frames), fps=fps, codec="libx264")
+            iio.imwrite(path, np.stack(stamped(1.0 / fps)), fps=fps, codec="libx264")
             return path
         except Exception:  # no ffmpeg backend: fall back to GIF
             path = path.with_suffix(".gif")
     from PIL import Image
     from tqdm import tqdm
 
+    duration = gif_frame_duration(fps)
     # the palettes Pillow's GIF writer would compute itself (the same file), one at a time
     images = [Image.fromarray(np.asarray(frame, dtype=np.uint8)).quantize(colors=256)
-              for frame in tqdm(frames, desc=f"writing {path.name}", unit="frame",
-                                disable=not progress, file=sys.stderr)]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=1000.0 / fps,
-                   loop=0)
+              for frame in tqdm(stamped(duration / 1000.0), desc=f"writing {path.name}",
+                                unit="frame", disable=not progress, file=sys.stderr)]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=duration, loop=0)
     return path
 
 
@@ -237,7 +257,10 @@ def run_and_report(
         plot_trajectories(result, out / "trajectories.png", env.scenario)
         plot_velocities(result, out / "velocities.png")
         if video:
-            result.metrics["video"] = str(write_video(result.frames, out / "search.gif",
-                                                      video_fps, progress=progress))
+            step = env.scenario.timing.control_dt * frame_every
+            gif = write_video(result.frames, out / "search.gif", video_fps,
+                              seconds_per_frame=step, progress=progress)
+            result.metrics["video"] = str(gif)
+            result.metrics["video_speed"] = step * 1000.0 / gif_frame_duration(video_fps)
             result.save_metrics(out / "metrics.json")
     return result

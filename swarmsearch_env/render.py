@@ -3,15 +3,21 @@
 Drawn with Pillow (a matplotlib dependency) straight into an RGB array, fast
 enough to record a video of every step without a display. ``human`` mode shows
 the same frames in a matplotlib window.
+
+Each robot has the colour it has in the figures (matplotlib's tab10 cycle, robot
+i in colour i mod 10) and its number beside it; a robot that dropped out is grey
+inside its colour's ring, a real robot has a black ring. A strip above the arena
+holds the time and, for a video, its playback speed (:func:`caption`).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from .scenario import Scenario
 
@@ -22,24 +28,79 @@ BACKGROUND = (250, 250, 247)
 WALL = (60, 60, 60)
 OBSTACLE = (120, 110, 100)
 TARGET = (220, 30, 30)
-SIM_ROBOT = (215, 60, 50)  # the paper draws simulated robots red
-REAL_ROBOT = (150, 150, 150)  # and robots fed by a real Robotino grey
-FAILED = (70, 70, 70)
+# matplotlib's tab10, the colour cycle of the figures (plots.py): robot i is colour i % 10
+ROBOT_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+                (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+REAL_RING = (0, 0, 0)  # a robot fed by a real Robotino
+FAILED = (70, 70, 70)  # a robot that dropped out, inside a ring of its colour
 IR_RAY = (40, 160, 220)
+TEXT = (20, 20, 20)
 TRAIL_ALPHA = 110
+MARGIN = 12  # px around the arena
+
+
+def robot_color(i: int) -> tuple[int, int, int]:
+    """Robot ``i``'s colour (0-based), the same as in the figures."""
+    return ROBOT_COLORS[i % len(ROBOT_COLORS)]
+
+
+@functools.lru_cache(maxsize=8)
+def _font(size: int) -> Any:
+    """Pillow's own scalable font (Pillow >= 10.1), at ``size`` px."""
+    return ImageFont.load_default(size=size)
+
+
+def header_height(size: int) -> int:
+    """Pixels of the strip above the arena (and its margin), for the time and the speed."""
+    return max(14, size // 24)
+
+
+def _strip_text(image: Image.Image, text: str, x: float, right: bool = False,
+                centre: bool = False, margin: int = MARGIN) -> None:
+    """``text`` in the strip above the arena: from ``x``, ending at it, or centred on it."""
+    draw = ImageDraw.Draw(image)
+    strip = header_height(image.width) + margin
+    font = _font(max(9, header_height(image.width) - 4))
+    anchor = ("r" if right else "m" if centre else "l") + "m"
+    draw.text((x, strip / 2 + 1), text, fill=TEXT, font=font, anchor=anchor)
+
+
+def caption(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` with ``text`` at the right of the strip above the arena ("5x real time")."""
+    image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
+    _strip_text(image, text, image.width - MARGIN, right=True)
+    return np.asarray(image, dtype=np.uint8)
+
+
+def _darker(color: tuple[int, int, int]) -> tuple[int, int, int]:
+    return tuple(int(c * 0.7) for c in color)  # type: ignore[return-value]
 
 
 class Renderer:
     """Turns the env's state into H x W x 3 uint8 frames."""
 
-    def __init__(self, scenario: Scenario, size: int = 480, margin: int = 12) -> None:
+    def __init__(self, scenario: Scenario, size: int = 480, margin: int = MARGIN) -> None:
         self.size = int(size)
         self.margin = margin
+        self.header = header_height(self.size)
         xmin, xmax, ymin, ymax = scenario.arena.bounds()
         self.bounds = (xmin, xmax, ymin, ymax)
-        self.scale = (self.size - 2 * margin) / max(xmax - xmin, ymax - ymin)
+        self.scale = (self.size - 2 * margin - self.header) / max(xmax - xmin, ymax - ymin)
+        # the arena centred below the strip
+        self.origin = (margin + (self.size - 2 * margin - (xmax - xmin) * self.scale) / 2,
+                       margin + self.header)
+        self.font = _font(max(9, self.header - 4))
         self.scenario = scenario
+        corners = self.to_px(np.array([[xmin, ymax], [xmax, ymin]]))
+        self._inner = (corners[0] + 3, corners[1] - 3)  # inside the walls
+        self._obstacle_boxes = []
+        for obstacle in scenario.obstacles:
+            pts = self.to_px(np.asarray(obstacle.vertices()))
+            self._obstacle_boxes.append((*pts.min(axis=0), *pts.max(axis=0)))
         self._background = self._draw_static()
+        # px boxes (x0, y0, x1, y1) of the robots' numbers and bodies in the last frame
+        self.label_boxes: list[tuple[float, ...]] = []
+        self.body_boxes: list[tuple[float, ...]] = []
         self._figure: Any = None
 
     def to_px(self, xy: np.ndarray) -> np.ndarray:
@@ -47,8 +108,8 @@ class Renderer:
         xmin, _, _, ymax = self.bounds
         xy = np.asarray(xy, dtype=float)
         px = np.empty_like(xy)
-        px[..., 0] = self.margin + (xy[..., 0] - xmin) * self.scale
-        px[..., 1] = self.margin + (ymax - xy[..., 1]) * self.scale
+        px[..., 0] = self.origin[0] + (xy[..., 0] - xmin) * self.scale
+        px[..., 1] = self.origin[1] + (ymax - xy[..., 1]) * self.scale
         return px
 
     def _draw_static(self) -> Image.Image:
@@ -72,10 +133,9 @@ class Renderer:
         kinds = [r.kind for r in env.scenario.robots]
         failed = env.faults.dropped
         for i in range(env.n_robots):
-            color = FAILED if failed[i] else (REAL_ROBOT if kinds[i] == "real" else SIM_ROBOT)
             pts = [tuple(p) for p in self.to_px(trail[:, i])]
             if len(pts) > 1:
-                odraw.line(pts, fill=color + (TRAIL_ALPHA,), width=2)
+                odraw.line(pts, fill=robot_color(i) + (TRAIL_ALPHA,), width=2)
         image.paste(overlay, (0, 0), overlay)
         draw = ImageDraw.Draw(image)
 
@@ -103,19 +163,66 @@ class Renderer:
                 if dist < env.ir_spec.max_range - 1e-6:
                     draw.line([tuple(a), tuple(b)], fill=IR_RAY, width=1)
 
+        bodies = []
         for i in range(env.n_robots):
             x, y, phi = poses[i]
             r = world.body_radius[i]
-            color = FAILED if failed[i] else (REAL_ROBOT if kinds[i] == "real" else SIM_ROBOT)
             box = self.to_px(np.array([[x - r, y + r], [x + r, y - r]]))
-            draw.ellipse([tuple(box[0]), tuple(box[1])], fill=color, outline=(30, 30, 30))
+            bodies.append((*box[0], *box[1]))
+            color = robot_color(i)
+            if kinds[i] == "real":
+                draw.ellipse([tuple(box[0] - 3), tuple(box[1] + 3)], fill=REAL_RING)
+            if failed[i]:
+                draw.ellipse([tuple(box[0]), tuple(box[1])], fill=FAILED, outline=color,
+                             width=3)
+            else:
+                draw.ellipse([tuple(box[0]), tuple(box[1])], fill=color, outline=(30, 30, 30))
             tip = self.to_px(np.array([[x, y], [x + r * math.cos(phi), y + r * math.sin(phi)]]))
             draw.line([tuple(tip[0]), tuple(tip[1])], fill=(255, 255, 255), width=2)
+        self.body_boxes = list(bodies)
+        taken = bodies + self._obstacle_boxes  # labels avoid bodies, obstacles, other labels
+        self.label_boxes = []
+        for i in range(env.n_robots):
             label = env.possible_agents[i].split("_")[-1]
-            centre = self.to_px(np.array([x, y]))
-            draw.text((centre[0] - 3, centre[1] - 5), label, fill=(255, 255, 255))
-        draw.text((self.margin + 4, self.margin + 2), f"t = {env.time:6.1f} s", fill=(0, 0, 0))
+            box = self._label_box(draw, label, bodies[i], taken)
+            draw.text((box[0], box[1]), label, fill=_darker(robot_color(i)), font=self.font,
+                      anchor="lt")
+            taken.append(box)
+            self.label_boxes.append(box)
+        _strip_text(image, f"t = {env.time:.1f} s", self.origin[0], margin=self.margin)
+        keys = (["black ring: real robot"] if "real" in kinds else []) + (
+            ["grey: dropped out"] if failed.any() else [])
+        if keys:
+            _strip_text(image, ", ".join(keys), self.size / 2, centre=True, margin=self.margin)
         return np.asarray(image, dtype=np.uint8)
+
+    def _label_box(self, draw: ImageDraw.ImageDraw, label: str,
+                   body: tuple[float, float, float, float],
+                   taken: list[tuple[float, float, float, float]]) -> tuple[float, ...]:
+        """Where a robot's number goes (a box): beside its body, inside the walls, and on
+        nothing ``taken`` if it can; else inside the walls, overlapping."""
+        left, top, right, bottom = draw.textbbox((0, 0), label, font=self.font, anchor="lt")
+        w, h = right - left, bottom - top
+        x0, y0, x1, y1 = body
+        gap = 2
+        corners = [(x1 + gap, y0 - h), (x0 - gap - w, y0 - h), (x1 + gap, y1),
+                   (x0 - gap - w, y1), ((x0 + x1 - w) / 2, y0 - h - gap),
+                   ((x0 + x1 - w) / 2, y1 + gap), (x1 + gap, (y0 + y1 - h) / 2),
+                   (x0 - gap - w, (y0 + y1 - h) / 2)]
+        lo, hi = self._inner
+
+        def inside(x: float, y: float) -> bool:
+            return lo[0] <= x and x + w <= hi[0] and lo[1] <= y and y + h <= hi[1]
+
+        def free(x: float, y: float) -> bool:
+            return not any(bx0 < x + w and x < bx1 and by0 < y + h and y < by1
+                           for bx0, by0, bx1, by1 in taken)
+
+        x, y = next((c for c in corners if inside(*c) and free(*c)),
+                    next((c for c in corners if inside(*c)), corners[0]))
+        x = min(max(x, lo[0]), hi[0] - w)  # clamped inside the walls
+        y = min(max(y, lo[1]), hi[1] - h)
+        return (x, y, x + w, y + h)
 
     def show(self, frame: np.ndarray, pause: float) -> None:
         import matplotlib.pyplot as plt
