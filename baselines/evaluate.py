@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -54,18 +55,29 @@ def policy_factory(name: str, model: Path, max_speed: float) -> Any:
 
 
 def budget_line(model: Path) -> str:
-    """The training budget of the model, from its run's summary.json and config.json."""
+    """The training budget of the model, from its run's summary.json and config.json.
+
+    The wall time includes the run's periodic evaluations; the core count is the training
+    machine's (recorded by ``swarmsearch train``), or, for a run that did not record it,
+    said to be unknown, with this machine's beside it.
+    """
     summary_path, config_path = model.parent / "summary.json", model.parent / "config.json"
     if not summary_path.exists():
         return f"PPO model {model} (no summary.json beside it: training budget unknown)"
     summary = json.loads(summary_path.read_text())
     config = json.loads(config_path.read_text()) if config_path.exists() else {}
+    cores = summary.get("cpu_count")
+    machine = (f"{cores}-core machine" if cores else
+               f"core count of the training machine not recorded; this one has "
+               f"{os.cpu_count() or '?'}")
+    fields = config.get("layout_field")
     return (f"PPO training budget: {summary['timesteps']:,} agent-steps in "
-            f"{summary['train_wall_time'] / 60:.1f} min wall time "
-            f"({summary['agent_steps_per_second']:.0f} agent-steps/s, "
-            f"{summary.get('threads', 1)} torch thread(s), 2-core machine); scenario "
-            f"{config.get('scenario', '?')!r}, {config.get('arenas', '?')} arenas x "
-            f"{config.get('n_robots', '?')} robots.")
+            f"{summary['train_wall_time'] / 60:.1f} min wall time, periodic evaluations "
+            f"included ({summary['agent_steps_per_second']:.0f} agent-steps/s, "
+            f"{summary.get('threads', 1)} torch thread(s), {machine}); scenario "
+            f"{config.get('scenario', '?')!r}"
+            + (f" with {fields} fields" if fields and fields != "distance" else "")
+            + f", {config.get('arenas', '?')} arenas x {config.get('n_robots', '?')} robots.")
 
 
 def table(rows: list[dict[str, Any]]) -> str:
@@ -126,7 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             f.write(json.dumps(r, default=_plain) + "\n")
     (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
     text = table(rows)
-    notes = []
+    notes = [f"Each row: {args.episodes} held-out episode(s) of 8 robots; a failed search "
+             f"counts as the {args.max_time:g} s limit in the median; energy (all robots) and "
+             "collisions are means over the episodes."]
     if any(p.startswith("ppo") for p in policies):
         notes.append(budget_line(model))
     for scenario in args.scenarios:

@@ -32,6 +32,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -325,7 +326,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
     summary: dict[str, Any] = {"timesteps": int(model.num_timesteps),
                                "train_wall_time": train_wall,
                                "agent_steps_per_second": model.num_timesteps / train_wall,
-                               "threads": config.threads, "model": str(out / "model.zip")}
+                               "threads": config.threads, "cpu_count": os.cpu_count(),
+                               "model": str(out / "model.zip")}
     if evaluator is not None:
         final = evaluator.run_evaluation(final=True)
         summary["final_eval"] = {k: v for k, v in final.items() if isinstance(v, dict)}

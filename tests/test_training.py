@@ -1,7 +1,10 @@
 """Training with stable-baselines3: a short PPO run trains, saves, reloads and acts as a Policy."""
 
 import dataclasses
+import importlib.util
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,6 +39,7 @@ def dropout_scenario():
 def test_short_ppo_run_trains_saves_reloads_and_acts(tmp_path) -> None:
     summary = train(tiny_config(tmp_path))
     assert summary["timesteps"] >= 1536
+    assert summary["cpu_count"] == os.cpu_count()  # the evaluation table's budget line says it
     for name in ("model.zip", "best_model.zip", "config.json", "summary.json", "progress.csv"):
         assert (tmp_path / name).exists(), name
     assert list((tmp_path / "checkpoints").glob("ppo_*_steps.zip"))
@@ -211,3 +215,23 @@ def test_timesteps_are_rounded_up_to_whole_rollouts_and_the_bar_agrees(tmp_path,
     assert "training 128 agent-steps: --timesteps 100 rounded up to whole rollouts of 32" in err
     assert "128/128" in err and "/100" not in err  # the bar's total is what is trained
     assert "final evaluation" in err and "1/1" in err
+
+
+def test_the_evaluation_table_says_the_training_machine_as_it_was(tmp_path) -> None:
+    path = Path(__file__).resolve().parent.parent / "baselines" / "evaluate.py"
+    spec = importlib.util.spec_from_file_location("evaluate", path)
+    evaluate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(evaluate)
+    summary = {"timesteps": 3_000_000, "train_wall_time": 600.0, "agent_steps_per_second": 5000,
+               "threads": 1, "cpu_count": 6}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    (tmp_path / "config.json").write_text(json.dumps(
+        {"scenario": "random", "layout_field": "mixed", "arenas": 32, "n_robots": 8}))
+    line = evaluate.budget_line(tmp_path / "model.zip")
+    assert "3,000,000 agent-steps in 10.0 min wall time, periodic evaluations included" in line
+    assert "6-core machine" in line and "'random' with mixed fields, 32 arenas x 8" in line
+    del summary["cpu_count"]  # a run from before the count was recorded
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    line = evaluate.budget_line(tmp_path / "model.zip")
+    assert "-core machine" not in line
+    assert f"not recorded; this one has {os.cpu_count()}" in line
