@@ -45,6 +45,12 @@ those episodes again).
 
 Policies are names of :data:`swarmsearch_env.policies.POLICIES` or
 ``import:module:factory``, a callable ``factory(env, **params) -> policy``.
+
+On a Ray cluster (``--address``) the driver ships its swarmsearch_env to the workers
+and the text of the spec's scenario files with every task; the module of an
+``import:`` policy must be installed on every node. A task whose worker or node
+dies is run again on another (up to :data:`RAY_MAX_RETRIES` times), so a lost node
+costs only its running episodes' time; rows are written as they arrive.
 """
 
 from __future__ import annotations
@@ -62,6 +68,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import traceback
@@ -76,7 +83,14 @@ from typing import Any
 import numpy as np
 
 from .faults import KINDS as FAULT_KINDS
-from .scenario import Scenario, get_scenario, load_yaml, scenario_from_dict, scenario_to_dict
+from .scenario import (
+    Scenario,
+    ScenarioError,
+    get_scenario,
+    load_yaml,
+    scenario_from_dict,
+    scenario_to_dict,
+)
 
 GRID_AXES = ("scenario", "n_robots", "policy", "fault_kind", "fault_fraction")
 LAYOUTS = ("scenario", "per_seed")
@@ -363,9 +377,17 @@ def _import_factory(name: str) -> Callable[..., Any]:
 
 
 # ------------------------------------------------------------------------------ one episode
-def task_scenario(params: Mapping[str, Any]) -> Scenario:
-    """The scenario of one episode: layout, max_time and faults of its cell applied."""
-    base = get_scenario(params["scenario"])
+def task_scenario(params: Mapping[str, Any], scenario_yaml: str | None = None) -> Scenario:
+    """The scenario of one episode: layout, max_time and faults of its cell applied.
+
+    ``scenario_yaml`` is the text of the cell's scenario file, read by the driver, for
+    a worker on a machine that does not have the file.
+    """
+    if scenario_yaml is None:
+        base = get_scenario(params["scenario"])
+    else:
+        source = str(params["scenario"])
+        base = scenario_from_dict(load_yaml(scenario_yaml, source, ScenarioError), source)
     n = params["n_robots"]
     if params["layout"] == "per_seed":
         base = base.with_robots(n or len(base.robots), int(params["seed"]))
@@ -422,7 +444,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {"key": task["key"], "sweep": task["sweep"], **flatten(params),
                            **code_version()}
     try:
-        scenario = task_scenario(params)
+        scenario = task_scenario(params, task.get("scenario_yaml"))
         env = parallel_env(scenario, **params["env_options"])
         policy = make_task_policy(params["policy"], env, params["policy_params"])
         result = run_episode(env, policy, int(params["seed"]))
@@ -803,17 +825,27 @@ def _import_ray() -> Any:
     return ray
 
 
+RAY_MAX_RETRIES = 3  # a task whose worker process or node dies runs again, up to 3 times
+
+
 def _run_ray(tasks: list[dict[str, Any]], workers: int | None, address: str | None,
              on_row: Callable[[dict[str, Any]], None]) -> None:
     """Ray tasks on a running instance, a cluster at ``address``, or a new local instance.
 
-    On a cluster, swarmsearch must be importable by the workers (installed there).
+    To a cluster the driver ships its own swarmsearch_env (:func:`ray_runtime_env`), so
+    the other machines need Ray and swarmsearch's dependencies, not swarmsearch. A task
+    whose worker process or node dies is run again elsewhere (``max_retries``); rows are
+    written as they arrive, so a sweep killed with its driver resumes from the file.
     """
     ray = _import_ray()
     started = False
+    shipped = False
     if not ray.is_initialized():
         if address:
-            ray.init(address=address)
+            with tempfile.TemporaryDirectory(prefix="swarmsearch-ray-") as empty:
+                ray.init(address=address, log_to_driver=False,
+                         runtime_env=ray_runtime_env(empty))
+            shipped = True
         else:
             here = str(Path(__file__).resolve().parent.parent)
             path = os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])
@@ -821,11 +853,16 @@ def _run_ray(tasks: list[dict[str, Any]], workers: int | None, address: str | No
                      runtime_env={"env_vars": {"PYTHONPATH": path}})
         started = True
     try:
-        remote = ray.remote(num_cpus=1, max_retries=1)(run_task)
-        slots = max(1, int(workers or ray.cluster_resources().get("CPU", 1)))
-        queue = deque(tasks)
+        # run_task never raises (an episode's exception is its error row): retry only on
+        # the loss of its worker or node, never on an exception
+        remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES,
+                            retry_exceptions=False)(run_task)
+        version = code_version()  # the shipped code is the driver's
+        queue = deque(_with_scenario_files(tasks))
         running: dict[Any, dict[str, Any]] = {}
         while queue or running:
+            # two tasks per CPU in flight, counting the CPUs now (nodes come and go)
+            slots = max(1, int(workers or ray.cluster_resources().get("CPU", 1)))
             while queue and len(running) < 2 * slots:
                 task = queue.popleft()
                 running[remote.remote(task)] = task
@@ -833,12 +870,44 @@ def _run_ray(tasks: list[dict[str, Any]], workers: int | None, address: str | No
             for ref in finished:
                 task = running.pop(ref)
                 try:
-                    on_row(ray.get(ref))
+                    row = ray.get(ref)
                 except ray.exceptions.RayError as exc:
-                    on_row(_error_row(task, f"ray: {type(exc).__name__}: {exc}"[:2000]))
+                    row = _error_row(task, f"ray: {type(exc).__name__}: {exc}"[:2000])
+                on_row({**row, **version} if shipped else row)
     finally:
         if started:
             ray.shutdown()
+
+
+def ray_runtime_env(working_dir: str) -> dict[str, Any]:
+    """The runtime environment that ships this swarmsearch_env to a cluster's workers.
+
+    ``py_modules`` uploads the package folder; the workers import it from Ray's
+    runtime-env cache. ``working_dir`` must be an empty folder: without one, Ray puts
+    the driver's current folder first on the workers' path, and a checkout at that
+    path on another machine would be imported instead of the shipped code.
+    """
+    package = str(Path(__file__).resolve().parent)
+    return {"py_modules": [package], "working_dir": working_dir,
+            "excludes": ["__pycache__/", "*.pyc"]}
+
+
+def _with_scenario_files(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Tasks carrying the text of their scenario files, which other machines lack."""
+    texts: dict[str, str] = {}
+    out = []
+    for task in tasks:
+        name = task["params"]["scenario"]
+        if _is_scenario_file(name):
+            if name not in texts:
+                texts[name] = Path(name).read_text(encoding="utf-8")
+            task = {**task, "scenario_yaml": texts[name]}
+        out.append(task)
+    return out
+
+
+def _is_scenario_file(name: str) -> bool:
+    return name.endswith((".yaml", ".yml")) or Path(name).is_file()
 
 
 # ------------------------------------------------------------------------------ report
@@ -866,8 +935,35 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "search_time_mean": float(times.mean()) if times.size else None,
             "search_time_median": float(np.median(times)) if times.size else None,
             "failed_mean": float(np.mean([r.get("n_failed", 0) for r in ok])) if ok else None,
+            "realised_fraction": _mean_realised(ok),
         })
     return table
+
+
+def realised_fraction(row: Mapping[str, Any]) -> float | None:
+    """The share of the swarm that the cell's fault hit in this run, or None if unknown.
+
+    The scheduled fraction is rounded to whole robots, and a robot due to fail after
+    the search ended never does: the robots that dropped out (the row's ``failed``) for
+    dropout, the robots whose fault of the cell's kind started (``fault_events``) else.
+    """
+    n = row.get("n_robots")
+    if not n:
+        return None
+    if row.get("fault_kind") == "dropout":
+        failed = row.get("failed")
+        return None if failed is None else len(set(json.loads(failed))) / n
+    events = row.get("fault_events")
+    if events is None:
+        return None
+    hit = {e.get("robot") for e in json.loads(events)
+           if e.get("kind") == row.get("fault_kind") and e.get("phase") == "start"}
+    return len(hit) / n
+
+
+def _mean_realised(rows: Sequence[Mapping[str, Any]]) -> float | None:
+    values = [v for v in map(realised_fraction, rows) if v is not None]
+    return float(np.mean(values)) if values and len(values) == len(rows) else None
 
 
 def _sort_key(value: Any) -> tuple:
@@ -894,11 +990,19 @@ def _fmt(value: Any) -> str:
 def markdown_table(table: Sequence[Mapping[str, Any]]) -> str:
     """The summary as a Markdown table."""
     columns = [*_GROUP, "episodes", "errors", "success_rate", "success_lo95", "success_hi95",
-               "search_time_mean", "search_time_median", "failed_mean"]
+               "search_time_mean", "search_time_median", "failed_mean", "realised_fraction"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for line in table:
         lines.append("| " + " | ".join(_fmt(line.get(c)) for c in columns) + " |")
     return "\n".join(lines) + "\n"
+
+
+_MARKERS = "osD^vP"
+_DASHES = ("-", "--", "-.", ":")
+
+
+def _column(group: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
+    return np.array([np.nan if g[name] is None else g[name] for g in group], dtype=float)
 
 
 def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[str],
@@ -925,33 +1029,51 @@ def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[s
         lines.setdefault((line["scenario"], line["fault_kind"], line["n_robots"],
                           line["policy"]), []).append(line)
     several = {i: len({k[i] for k in lines}) > 1 for i in range(2)}
-    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4.2))
-    for (scenario, kind, n, policy), group in lines.items():
-        x = np.array([100 * g["fault_fraction"] for g in group])
-        rate = np.array([np.nan if g["success_rate"] is None else g["success_rate"]
-                         for g in group])
-        low = np.array([np.nan if g["success_lo95"] is None else g["success_lo95"]
-                        for g in group])
-        high = np.array([np.nan if g["success_hi95"] is None else g["success_hi95"]
-                         for g in group])
+    realised = all(g["realised_fraction"] is not None for group in lines.values()
+                   for g in group)
+    # lines that coincide (policies that both always find the target) must both show:
+    # each line is shifted sideways by its own small offset and has its own marker and dash
+    where = {key: 100 * _column(group, "realised_fraction" if realised else "fault_fraction")
+             for key, group in lines.items()}
+    span = max([float(x.max()) for x in where.values()] + [1.0])
+    step = 0.012 * span if len(lines) > 1 else 0.0
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4.6))
+    for k, ((scenario, kind, n, policy), group) in enumerate(lines.items()):
+        x = where[scenario, kind, n, policy] + step * (k - (len(lines) - 1) / 2)
+        rate = _column(group, "success_rate")
+        low, high = _column(group, "success_lo95"), _column(group, "success_hi95")
         label = f"{policy}, {n if n is not None else 'scenario'} robots"
         label += f", {scenario}" if several[0] else ""
         label += f", {kind}" if several[1] else ""
+        style = {"marker": _MARKERS[k % len(_MARKERS)], "ls": _DASHES[k % len(_DASHES)],
+                 "color": f"C{k % 10}", "mfc": "white" if k % 2 else None, "label": label}
         ax_s.errorbar(x, 100 * rate, yerr=[100 * (rate - low), 100 * (high - rate)],
-                      marker="o", capsize=3, label=label)
-        t = np.array([np.nan if g["search_time_mean"] is None else g["search_time_mean"]
-                      for g in group])
-        ax_t.plot(x, t, marker="o", label=label)
-    ax_s.set_xlabel("failed robots, % of the swarm")
-    ax_s.set_ylabel("success rate, % (95 % interval)")
-    ax_s.set_ylim(-2, 102)
-    ax_t.set_xlabel("failed robots, % of the swarm")
-    ax_t.set_ylabel("mean search time of successful runs, s")
+                      capsize=3, **style)
+        ax_t.plot(x, _column(group, "search_time_mean"), **style)
+    xlabel = ("robots that failed, % of the swarm (mean of the runs)" if realised
+              else "robots scheduled to fail, % of the swarm")
     for ax in (ax_s, ax_t):
+        ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
-    ax_s.legend(fontsize=8)
+    ax_s.set_ylabel("success rate, % (95 % interval)")
+    ax_s.set_ylim(-2, 104)
+    ax_t.set_ylabel("mean search time of successful runs, s")
+    ax_t.set_ylim(bottom=0)
+    ax_s.legend(fontsize=8, loc="lower left")
+    notes = []
+    if realised:
+        scheduled = ", ".join(f"{100 * f:g}" for f in sorted({g["fault_fraction"] for g in table}))
+        notes.append(f"x: the share of the swarm that failed, mean of each cell's runs "
+                     f"(scheduled: {scheduled} %, rounded to whole robots; a robot due to "
+                     "fail after the search ended never does).")
+    if step:
+        shift = step * (len(lines) - 1) / 2
+        notes.append(f"Each line is shifted sideways by up to \u00b1{shift:.2g} points, so "
+                     "that lines that coincide both show.")
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05 if notes else 0, 1, 1))
+    if notes:
+        fig.text(0.01, 0.01, "\n".join(notes), fontsize=7, color="0.3")
     fig.savefig(paths["plot"], dpi=120)
     plt.close(fig)
     return paths
