@@ -21,6 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 GRAVITY = 9.81  # m/s^2
+# s; a longer command-to-motion delay is a mistake (each robot keeps a set-point per substep of it)
+MAX_DRIVE_DELAY = 2.0
+# one drive update may let the wheel-speed loop decay by at most this factor x its rate: an
+# explicit update of a loop faster than the substep would overshoot (see DriveModel.micro_steps)
+MAX_DRIVE_STIFFNESS = 1.0
 
 
 @dataclass(frozen=True)
@@ -51,9 +56,13 @@ class RobotinoParams:
     coulomb_friction: float = 7.5e-3  # N m at the motor shaft (7e-3 to 8e-3)
     battery_voltage: float = 24.0  # V, 2 x 12 V lead-acid (22 V empty, 24.5 V full)
 
-    # --- onboard wheel speed controller (firmware PI, tuned here in SI units) ---
+    # --- onboard wheel speed controller (firmware PI, tuned here in SI units; the
+    # identified one is the preset "robotino2-identified") ---
     speed_kp: float = 0.6  # V per rad/s of wheel speed error
     speed_ki: float = 6.0  # V per rad of integrated wheel speed error
+    # s from an omnidrive command to the wheel set-points acting on the PI (a transport
+    # delay: network, firmware); identified about 0.15 s (PARAMETERS.md), 0 here
+    drive_delay: float = 0.0
 
     # --- wheel-ground contact ---
     traction_coefficient: float = 0.6  # mu of the omni wheel rollers on the floor (unconfirmed)
@@ -75,13 +84,16 @@ class RobotinoParams:
                     f"RobotinoParams.{name} must be a finite number > 0, got {value!r}")
         non_negative = (
             "wheel_inertia", "viscous_friction", "coulomb_friction", "speed_kp", "speed_ki",
-            "traction_coefficient",
+            "traction_coefficient", "drive_delay",
         )
         for name in non_negative:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(
                     f"RobotinoParams.{name} must be a finite number >= 0, got {value!r}")
+        if self.drive_delay > MAX_DRIVE_DELAY:
+            raise ValueError(f"RobotinoParams.drive_delay must be at most {MAX_DRIVE_DELAY} s, "
+                             f"got {self.drive_delay!r}")
         if self.yaw_inertia is not None and not (
             math.isfinite(self.yaw_inertia) and self.yaw_inertia > 0
         ):
@@ -139,7 +151,26 @@ ROBOTINO3 = RobotinoParams(
     mass=20.0,
 )
 
-PRESETS: dict[str, RobotinoParams] = {"robotino2": ROBOTINO2, "robotino3": ROBOTINO3}
+# The onboard speed loop as identified on the motors of a Robotino 2 (PARAMETERS.md: PI, k_p
+# 1.67, k_i 0.00114, delay about 0.15 s). The identification's motor model (the MATLAB project
+# behind PARAMETERS.md's motor figures) applies U = k_p (w_ref - w) + k_i * integral of
+# (w_ref - w) dt with w the motor shaft speed in rad/s and U in volts; k_i's time base is not
+# stated there and is taken as seconds. Our PI acts on the wheel speed (w_motor = n w_wheel),
+# so its gains are n times those. The loop is then a stiff P controller (its integral term is
+# negligible) that tracks with a droop of about 3 % and saturates the motors on any step of
+# more than a few cm/s; the drive model steps it stably (DriveModel.micro_steps).
+IDENTIFIED_CONTROLLER: dict[str, float] = {
+    "speed_kp": 1.67 * ROBOTINO2.gear_ratio,  # V per rad/s of wheel speed error (26.7)
+    "speed_ki": 0.00114 * ROBOTINO2.gear_ratio,  # V per rad of wheel speed error (0.018)
+    "drive_delay": 0.15,  # s
+}
+ROBOTINO2_IDENTIFIED = dataclasses.replace(ROBOTINO2, **IDENTIFIED_CONTROLLER)
+
+PRESETS: dict[str, RobotinoParams] = {
+    "robotino2": ROBOTINO2,
+    "robotino2-identified": ROBOTINO2_IDENTIFIED,
+    "robotino3": ROBOTINO3,
+}
 
 
 def make_params(preset: str = "robotino2", overrides: Mapping[str, float] | None = None) -> (
@@ -287,12 +318,18 @@ class DriveState:
     slip_direction: np.ndarray  # +1/-1, sign of (rim speed - ground speed) while slipping
     energy: np.ndarray  # (N,) electrical energy drawn from the battery, J
     power: np.ndarray  # (N,) electrical power at the last substep, W
+    # (N, L, 3) ring buffer of the wheel set-points of the last L substeps (the drive delay);
+    # L = 1 when no robot has a delay
+    history: np.ndarray
+    head: np.ndarray  # (N,) int, the slot of history written last
 
     @classmethod
-    def zeros(cls, n: int) -> DriveState:
+    def zeros(cls, n: int, history: int = 1) -> DriveState:
+        """At rest, with a set-point history of ``history`` substeps (all zero: stopped)."""
         z = np.zeros((n, 3))
         return cls(z.copy(), z.copy(), z.copy(), z.copy(), np.zeros((n, 3), bool),
-                   z.copy(), np.zeros(n), np.zeros(n))
+                   z.copy(), np.zeros(n), np.zeros(n), np.zeros((n, max(1, history), 3)),
+                   np.zeros(n, np.int64))
 
     def copy(self) -> DriveState:
         return DriveState(*(np.copy(getattr(self, f.name)) for f in dataclasses.fields(self)))
@@ -309,6 +346,13 @@ class DriveModel:
     that a wheel slips instead of pushing harder. The inertia of rotor and
     wheel (the J_m term of eq. 13) is folded into the body's mass matrix,
     exact for rolling wheels because S_l^T S_l = diag(3/2, 3/2, 3 R^2).
+
+    The set-points reach the PI ``drive_delay`` seconds after they were
+    commanded (:meth:`delayed_setpoints`: a ring buffer of one set-point per
+    substep and robot, linearly interpolated between two substeps, so that the
+    delay is continuous). A speed loop faster than the substep (the identified
+    controller's: about 3 ms) is stepped :meth:`micro_steps` times per substep,
+    the body's speed predicted in between as a free body (``coupling``).
     """
 
     params: Sequence[RobotinoParams]
@@ -353,10 +397,61 @@ class DriveModel:
         self.body_inertia = _stack_inertia(ps) + 3.0 * wheel_distance**2 * reflected
         # (N, 3) factor on each motor's current (and so torque), set by actuator faults
         self.current_scale: np.ndarray | None = None
+        self.delay = _stack(ps, "drive_delay")  # (N,) s
+        # wheel contact speed change per wheel force impulse of a free body, S_l M^-1 S_l^T
+        # (N, 3, 3); its eigenvalues are 3/(2 m) (twice) and 3 R^2 / J
+        m_inv = np.stack([1.0 / self.body_mass, 1.0 / self.body_mass, 1.0 / self.body_inertia], 1)
+        self.coupling = np.einsum("nij,nj,nkj->nik", self.s_l, m_inv, self.s_l)
+        # how fast the drive force falls with rim speed (controller, back-EMF, viscous and the
+        # slope of the smoothed Coulomb friction), N per m/s per wheel
+        n, r = self.n[:, 0], self.radius[:, 0]
+        motor = (self.k_t * (self.kp + self.k_m * self.n) / self.res
+                 + self.n * (self.k_l + self.k_c / self.coulomb_speed))[:, 0]
+        self.rim_damping = n / r**2 * motor
 
     @property
     def n_robots(self) -> int:
         return self.s_l.shape[0]
+
+    def history_length(self, dt: float) -> int:
+        """Substeps of set-points that :meth:`delayed_setpoints` keeps at substep ``dt``."""
+        longest = float(self.delay.max())
+        return 1 if longest <= 0 else int(math.floor(longest / dt)) + 2
+
+    def micro_steps(self, dt: float) -> int:
+        """Drive updates per physics substep ``dt`` that keep the stiffest robot's loop stable.
+
+        A drive force that falls with rim speed at ``rim_damping`` on a body whose
+        rim speeds answer a force at ``coupling`` makes a loop of rate ``rim_damping``
+        x 3 max(1/(2 m), R^2/J); an explicit update of length h overshoots once
+        h x rate exceeds 1 and goes unstable at 2. Today's PI stays at one update
+        (about 0.9 at 20 ms substeps); the identified one needs about 12.
+        """
+        rate = self.rim_damping * 3.0 * np.maximum(0.5 / self.body_mass,
+                                                   self.wheel_distance[:, 0] ** 2
+                                                   / self.body_inertia)
+        return max(1, int(math.ceil(dt * float(rate.max()) / MAX_DRIVE_STIFFNESS - 1e-9)))
+
+    def delayed_setpoints(self, state: DriveState, setpoints: np.ndarray, dt: float) -> (
+        np.ndarray
+    ):
+        """Push this substep's set-points (N, 3) and return those of ``drive_delay`` ago.
+
+        The delay is ``delay / dt`` substeps, linearly interpolated between the two
+        nearest; before the first command the history holds zeros (stopped).
+        """
+        length = state.history.shape[1]
+        if length < 2:
+            return setpoints
+        rows = np.arange(self.n_robots)
+        state.head = (state.head + 1) % length
+        state.history[rows, state.head] = setpoints
+        steps = self.delay / dt
+        whole = np.floor(steps).astype(np.int64)
+        frac = (steps - whole)[:, None]
+        newer = state.history[rows, (state.head - whole) % length]
+        older = state.history[rows, (state.head - whole - 1) % length]
+        return newer + frac * (older - newer)
 
     def wheel_setpoints(self, command_body: np.ndarray) -> np.ndarray:
         """Omnidrive command [vx, vy, omega] (N, 3), body frame -> wheel set-points, eq. (4)."""

@@ -37,6 +37,7 @@ import numpy as np
 import yaml
 
 from .fields import FIELDS, make_field
+from .robotino import PRESETS as _ROBOT_PRESETS
 from .robotino import RobotinoParams, make_params
 
 if TYPE_CHECKING:  # importlib.resources.abc is new in Python 3.11
@@ -73,7 +74,7 @@ __all__ = [
     "validate",
 ]
 
-PRESETS = ("robotino2", "robotino3")
+PRESETS = tuple(_ROBOT_PRESETS)  # robot parameter presets (robotino.PRESETS)
 ROBOT_KINDS = ("sim", "real")
 FIELD_KINDS = tuple(FIELDS)  # the field kinds at import; validation reads FIELDS itself
 COMMS_MODES = ("swarm", "neighbourhood")

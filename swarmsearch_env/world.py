@@ -261,7 +261,9 @@ class World:
         self.substeps = int(self.scenario.timing.substeps)
         self.dt = self.control_dt / self.substeps
         self.drive = DriveModel(self.params, full_electrical=full_electrical)
-        self.drive_state = DriveState.zeros(self.n_robots)
+        self.drive_state = DriveState.zeros(self.n_robots, self.drive.history_length(self.dt))
+        # drive updates per substep: more than one when a robot's speed loop is faster than it
+        self.micro_steps = self.drive.micro_steps(self.dt)
         # the fused, compiled substep (drive_kernel) when numba is there; the numpy
         # DriveModel otherwise, or when compiled=False (the reference implementation)
         if compiled is None:
@@ -273,6 +275,7 @@ class World:
         alpha = self.drive.alpha  # cos and sin of the wheel angles, for the kernel
         self._alpha_trig = np.ascontiguousarray(np.stack([np.cos(alpha), np.sin(alpha)], -1))
         self._ones = np.ones((self.n_robots, 3))
+        self._coupling = np.ascontiguousarray(self.drive.coupling)
         self.external = np.array([r.kind == "real" for s in scenarios for r in s.robots],
                                  dtype=bool)
         self.simulated = ~self.external
@@ -542,6 +545,8 @@ class World:
         """The control period as substeps of the numpy DriveModel (the reference)."""
         drive, state, dt = self.drive, self.drive_state, self.dt
         alpha, wheel_distance = drive.alpha, drive.wheel_distance
+        micro = self.micro_steps
+        h = dt / micro
         out = self._force_rows()
         for _ in range(self.substeps):
             rows = self._read_motion()
@@ -549,12 +554,20 @@ class World:
             angle = rows[:, 0:1] + alpha
             sin_a, cos_a = np.sin(angle), np.cos(angle)
             contact = cos_a * rows[:, 2:3] - sin_a * rows[:, 1:2] + wheel_distance * rows[:, 3:4]
-            drive.sense(state, contact)
-            if setpoints is None:
-                voltage = held_voltage
-            else:
-                voltage = drive.controller_voltages(state, setpoints, dt)
-            f_wheel = drive.step(state, voltage, contact, dt, active=mask)
+            if setpoints is not None:
+                delayed = drive.delayed_setpoints(state, setpoints, dt)
+            f_sum = np.zeros_like(contact)
+            for m in range(micro):
+                drive.sense(state, contact)
+                if setpoints is None:
+                    voltage = held_voltage
+                else:
+                    voltage = drive.controller_voltages(state, delayed, h)
+                f_wheel = drive.step(state, voltage, contact, h, active=mask)
+                f_sum += f_wheel
+                if m + 1 < micro:  # the body answers the wheel forces as a free body
+                    contact = contact + h * np.einsum("nij,nj->ni", drive.coupling, f_wheel)
+            f_wheel = f_sum / micro
             # S_g^T f: the global force and torque of eqs. (6)-(7) in one product
             out[:, 0] = -np.einsum("ij,ij->i", sin_a, f_wheel)
             out[:, 1] = np.einsum("ij,ij->i", cos_a, f_wheel)
@@ -573,6 +586,7 @@ class World:
         for _ in range(self.substeps):
             rows = self._read_motion()
             kernel(rows, alpha_trig, params, inputs, use_pi, mask, scale, full, dt,
+                   self.micro_steps, self._coupling, state.history, state.head,
                    state.wheel_speed, state.integrator, state.current, state.voltage,
                    state.slipping, state.slip_direction, state.energy, state.power, out)
             self._apply_and_step(out)

@@ -1,5 +1,6 @@
 """The Robotino model: parameters, kinematics (eqs. 1-4) and the motor relations."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -130,7 +131,8 @@ def test_required_currents_of_an_acceleration_follow_newton() -> None:
 @pytest.mark.parametrize(
     "field, value",
     [("mass", -1.0), ("wheel_radius", 0.0), ("resistance", float("nan")),
-     ("battery_voltage", float("inf")), ("traction_coefficient", -0.1)],
+     ("battery_voltage", float("inf")), ("traction_coefficient", -0.1),
+     ("drive_delay", -0.01), ("drive_delay", 60.0)],
 )
 def test_invalid_parameters_fail_naming_the_field(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
@@ -149,3 +151,21 @@ def test_make_params_overrides_and_rejects_unknown_names() -> None:
         make_params("robotino2", {"masss": 1.0})
     with pytest.raises(ValueError, match="robotino9"):
         make_params("robotino9")
+
+
+def test_identified_preset_is_the_identified_loop_at_the_wheel() -> None:
+    p = make_params("robotino2-identified")
+    # PARAMETERS.md gives k_p, k_i at the motor shaft; the PI here acts on the wheel speed
+    assert p.speed_kp == pytest.approx(1.67 * 16) and p.speed_ki == pytest.approx(0.00114 * 16)
+    assert p.drive_delay == 0.15
+    assert make_params("robotino2").drive_delay == 0.0  # today's drive stays the default
+    assert dataclasses.replace(p, speed_kp=0.6, speed_ki=6.0, drive_delay=0.0) == ROBOTINO2
+
+
+def test_delayed_setpoints_interpolate_between_substeps() -> None:
+    model = DriveModel([make_params(overrides={"drive_delay": 0.025})])
+    state = DriveState.zeros(1, model.history_length(0.01))
+    out = [model.delayed_setpoints(state, np.full((1, 3), float(k + 1)), 0.01)[0, 0]
+           for k in range(6)]
+    # 2.5 substeps late: halfway between the set-points of 2 and 3 substeps ago (0 before)
+    np.testing.assert_allclose(out, [0.0, 0.0, 0.5, 1.5, 2.5, 3.5])

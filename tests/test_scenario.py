@@ -30,6 +30,7 @@ from swarmsearch_env.scenario import (
     scenario_to_dict,
     validate,
 )
+from swarmsearch_env.world import World
 
 NAMED = ["open-arena", "paper-arena", "paper-interaction-4", "paper-mixed-8"]
 
@@ -348,6 +349,19 @@ def test_robot_params_are_robotino_fields() -> None:
         scenario_from_dict(data)
     data["robots"][0]["params"] = {"mass": "heavy"}
     with pytest.raises(ScenarioError, match=r"robots\[0\]\.params\.mass: 'heavy'"):
+        scenario_from_dict(data)
+
+
+def test_robots_take_the_identified_drive_and_a_drive_delay() -> None:
+    data = base_dict()
+    data["robots"][0]["preset"] = "robotino2-identified"
+    data["robots"][1]["params"] = {"drive_delay": 0.1}
+    s = scenario_from_dict(data)
+    world = World(s)
+    assert world.params[0].drive_delay == 0.15 and world.params[0].speed_kp > 20
+    assert world.params[1].drive_delay == 0.1 and world.params[1].speed_kp == 0.6
+    data["robots"][1]["params"] = {"drive_delay": 30.0}
+    with pytest.raises(ScenarioError, match=r"robots\[1\]\.params\.drive_delay: 30\.0: .*at most"):
         scenario_from_dict(data)
 
 

@@ -235,6 +235,111 @@ def test_compiled_kernel_matches_the_numpy_reference(voltages, full_electrical) 
                                atol=1e-6)
 
 
+def speed_trace(params, command, steps: int, **kw) -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame speeds and poses (steps, 3) of one robot at 10 Hz holding ``command``."""
+    world = make_world([(0.0, 0.0, 0.3)], params=[params], **kw)
+    speeds, poses = [], []
+    for _ in range(steps):
+        world.step(np.array([command], float))
+        speeds.append(world.body_velocities()[0].copy())
+        poses.append(world.poses[0].copy())
+    return np.array(speeds), np.array(poses)
+
+
+def make_fast_world(params, **kw) -> World:
+    """One robot, control period = one 20 ms substep (the default substep length)."""
+    robots = (RobotSpec(name="robot_1", pose=(0.0, 0.0, 0.3)),)
+    scenario = Scenario(name="t", robots=robots, timing=Timing(control_dt=0.02, substeps=1))
+    return World(scenario, params=[params], **kw)
+
+
+def trace(world: World, command, steps: int) -> np.ndarray:
+    out = []
+    for _ in range(steps):
+        world.step(np.array([command], float))
+        out.append(world.body_velocities()[0].copy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_drive_delay_shifts_the_response_by_the_delay(compiled) -> None:
+    command = [0.25, -0.1, 0.8]
+    base = trace(make_fast_world(make_params(), compiled=compiled), command, 40)
+    late = trace(make_fast_world(make_params(overrides={"drive_delay": 0.06}),
+                                 compiled=compiled), command, 40)
+    # three substeps of nothing, then the undelayed response, step for step
+    np.testing.assert_array_equal(late[:3], 0.0)
+    np.testing.assert_allclose(late[3:], base[:-3], atol=1e-12)
+    # a delay between two substeps gives a response between theirs (interpolated set-points)
+    half = trace(make_fast_world(make_params(overrides={"drive_delay": 0.07}),
+                                 compiled=compiled), command, 40)
+    later = trace(make_fast_world(make_params(overrides={"drive_delay": 0.08}),
+                                  compiled=compiled), command, 40)
+    speed = [np.linalg.norm(t[:, :2], axis=1) for t in (late, half, later)]
+    assert np.all(speed[0] >= speed[1] - 1e-12) and np.all(speed[1] >= speed[2] - 1e-12)
+    assert speed[0][4] > speed[1][4] > speed[2][4]
+
+
+def test_the_delay_holds_the_last_commands_after_a_stop_and_reset_forgets_them() -> None:
+    world = make_fast_world(make_params(overrides={"drive_delay": 0.2}))
+    trace(world, [0.3, 0.0, 0.0], 30)
+    moving = trace(world, [0.0, 0.0, 0.0], 10)
+    assert moving[8, 0] > 0.25  # 0.18 s after the stop the drive still runs the old command
+    assert abs(trace(world, [0.0, 0.0, 0.0], 60)[-1, 0]) < 0.01
+    trace(world, [0.3, 0.0, 0.0], 30)
+    world.reset_arena(0)  # the commands in flight are gone with the episode
+    np.testing.assert_allclose(trace(world, [0.0, 0.0, 0.0], 15), 0.0, atol=1e-12)
+
+
+def test_identified_controller_is_stable_at_the_default_substep() -> None:
+    identified = make_params("robotino2-identified")
+    command = [0.3, 0.0, 0.0]
+    coarse, coarse_pose = speed_trace(identified, command, 30)  # 5 substeps: 20 ms
+    fine, fine_pose = speed_trace(identified, command, 30, substeps=50)  # 2 ms substeps
+    assert make_world([(0.0, 0.0, 0.0)], params=[identified]).micro_steps > 5
+    # the delay, then a fast rise to a speed a few per cent short of the command (P droop)
+    assert np.all(np.abs(coarse[:1, 0]) < 1e-9)
+    assert 0.27 < coarse[-1, 0] < 0.295
+    np.testing.assert_allclose(np.abs(np.diff(coarse[2:, 0])), 0.0, atol=1e-4)  # no ringing
+    # as 2 ms substeps, once the set-point arrived (at 20 ms the 0.15 s delay falls between
+    # two substeps: the step is spread over one, which keeps the distance travelled)
+    np.testing.assert_allclose(coarse[2:], fine[2:], atol=1e-3)
+    np.testing.assert_allclose(coarse_pose, fine_pose, atol=2e-3)
+
+
+@pytest.mark.parametrize("full_electrical", [False, True])
+def test_compiled_kernel_matches_the_numpy_reference_with_delays_and_micro_steps(
+        full_electrical) -> None:
+    poses = [(-1.0, -1.0, 0.0), (1.0, 1.0, 1.0), (-1.0, 1.0, 2.0), (0.5, -1.0, 3.0)]
+    box = Box(center=(0.0, 0.2), size=(0.5, 0.4), angle=0.3)
+    params = [make_params("robotino2-identified"),
+              make_params(overrides={"drive_delay": 0.05, "mass": 8.0}),
+              make_params(overrides={"drive_delay": 0.13}),
+              make_params("robotino2-identified", {"drive_delay": 0.0, "mass": 15.0})]
+    worlds = [make_world(poses, obstacles=[box], params=params, compiled=c,
+                         full_electrical=full_electrical) for c in (True, False)]
+    assert worlds[0].micro_steps > 1
+    rng = np.random.default_rng(4)
+    smooth = np.zeros((4, 3))
+    slipped = np.zeros(4)
+    for _ in range(300):
+        # the stiff robots get slowly varying commands: a step makes their wheels slip at
+        # once, and then a rounding difference of 1e-16 (sin(phi + alpha) is computed two
+        # ways) can decide whether a wheel slips in this substep or the next
+        smooth = np.clip(smooth + rng.normal(0.0, 0.003, size=(4, 3)), -0.3, 0.3)
+        commands = rng.uniform(-1, 1, size=(4, 3))
+        commands[[0, 3]] = smooth[[0, 3]]
+        for w in worlds:
+            w.step(commands)
+        slipped += worlds[0].drive_state.slipping.any(axis=1)
+    assert slipped[1] > 20 and slipped[2] > 20  # slipping wheels under micro-steps
+    np.testing.assert_allclose(worlds[0].poses, worlds[1].poses, atol=1e-8)
+    np.testing.assert_allclose(worlds[0].drive_state.energy, worlds[1].drive_state.energy,
+                               rtol=1e-8)
+    np.testing.assert_array_equal(worlds[0].drive_state.head, worlds[1].drive_state.head)
+    np.testing.assert_allclose(worlds[0].drive_state.history, worlds[1].drive_state.history)
+
+
 def test_bumper_releases_in_the_step_after_the_robot_leaves_the_wall() -> None:
     """pymunk keeps a pair's arbiter a few substeps after it separates: not a contact."""
     world = make_world([(1.0, 0.0, 0.0)])
