@@ -44,13 +44,12 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
     ``alpha_trig`` (N, 3, 2) holds cos and sin of each wheel's mounting angle, so
     that a wheel's direction phi + alpha costs one sine and cosine per robot.
     With ``use_pi`` the set-points go through the delay buffer ``history``
-    (N, L, 3), ``head`` (N,); the drive is updated ``micro`` times per substep,
+    (N, L, 3), ``head`` (N,); robot i's drive is updated ``micro[i]`` times per substep,
     the contact speeds advanced in between by ``coupling`` (N, 3, 3) times the
     wheel forces, and the mean force is applied.
     """
     n_robots = rows.shape[0]
     length = history.shape[1]
-    h = dt / micro
     sin_w = np.empty(3)
     cos_w = np.empty(3)
     contact = np.empty(3)
@@ -76,16 +75,18 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
             head[i] = k
             for j in range(3):
                 history[i, k, j] = setpoints[i, j]
-            steps = p[DELAY] / dt
-            whole = math.floor(steps)
-            frac = steps - whole
+            lag = p[DELAY] / dt
+            whole = math.floor(lag)
+            frac = lag - whole
             newer = (k - int(whole)) % length
             older = (k - int(whole) - 1) % length
             for j in range(3):
                 a = history[i, newer, j]
                 target_speed[j] = a + frac * (history[i, older, j] - a)
         robot_power = 0.0
-        for m in range(micro):
+        steps = micro[i]
+        h = dt / steps
+        for m in range(steps):
             robot_power = 0.0
             for j in range(3):
                 # encoders: a slipping wheel grips again once the ground has caught up
@@ -96,6 +97,7 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
                     wheel_speed[i, j] = contact[j] / r
                 ws = wheel_speed[i, j]
                 # onboard PI with conditional anti-windup
+                feedback = 0.0  # how u falls with the wheel speed (for a slipping wheel)
                 if use_pi:
                     error = target_speed[j] - ws
                     integ = integrator[i, j] + p[KI] * h * error
@@ -103,10 +105,13 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
                     u = min(max(unclipped, -p[U_MAX]), p[U_MAX])
                     if not (unclipped != u and error * unclipped > 0.0):
                         integrator[i, j] = integ
+                    if abs(u) < p[U_MAX]:
+                        feedback = p[KP]
                 else:
                     u = min(max(setpoints[i, j], -p[U_MAX]), p[U_MAX])
                 if not active[i]:
                     u = 0.0
+                    feedback = 0.0
                 omega_m = n * ws  # eq. (12)
                 steady = (u - p[K_M] * omega_m) / p[RES]  # eqs. (9)-(10)
                 if full_electrical:
@@ -122,10 +127,11 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
                     if not slipping[i, j]:
                         slip_direction[i, j] = 1.0 if drive_force > 0.0 else -1.0
                     f = slip_direction[i, j] * p[F_TRACTION]
-                    # a slipping wheel spins on its own inertia: J w' = n tau(w) - r f
+                    # a slipping wheel spins on its own inertia: J w' = n tau(w) - r f, with
+                    # the voltage u - feedback (w - ws) of the speed loop
                     k_t = p[K_T] * current_scale[i, j]
-                    damping = n * n * (k_t * p[K_M] / p[RES] + p[K_L])
-                    drive = (n * k_t * u / p[RES]
+                    damping = n * k_t * (feedback + n * p[K_M]) / p[RES] + n * n * p[K_L]
+                    drive = (n * k_t * (u + feedback * ws) / p[RES]
                              - n * p[K_C] * math.tanh(omega_m / p[COULOMB_SPEED]) - r * f)
                     target = drive / damping
                     new_speed = target + (ws - target) * math.exp(-damping * h / p[J_WHEEL])
@@ -142,7 +148,7 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
                 force_sum[j] += f
             if robot_power > 0.0:
                 energy[i] += robot_power * h
-            if m + 1 < micro:  # the body answers the wheel forces as a free body
+            if m + 1 < steps:  # the body answers the wheel forces as a free body
                 for j in range(3):
                     contact[j] += h * (coupling[i, j, 0] * force[0] + coupling[i, j, 1] * force[1]
                                        + coupling[i, j, 2] * force[2])
@@ -151,7 +157,7 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
         fy = 0.0
         torque = 0.0
         for j in range(3):
-            f = force_sum[j] / micro
+            f = force_sum[j] / steps
             fx -= sin_w[j] * f  # S_g^T f, eqs. (6)-(7)
             fy += cos_w[j] * f
             torque += p[WHEEL_DISTANCE] * f

@@ -418,19 +418,20 @@ class DriveModel:
         longest = float(self.delay.max())
         return 1 if longest <= 0 else int(math.floor(longest / dt)) + 2
 
-    def micro_steps(self, dt: float) -> int:
-        """Drive updates per physics substep ``dt`` that keep the stiffest robot's loop stable.
+    def micro_steps(self, dt: float) -> np.ndarray:
+        """(N,) drive updates per physics substep ``dt`` that keep each robot's loop stable.
 
         A drive force that falls with rim speed at ``rim_damping`` on a body whose
         rim speeds answer a force at ``coupling`` makes a loop of rate ``rim_damping``
         x 3 max(1/(2 m), R^2/J); an explicit update of length h overshoots once
         h x rate exceeds 1 and goes unstable at 2. Today's PI stays at one update
-        (about 0.9 at 20 ms substeps); the identified one needs about 12.
+        (about 0.9 at 20 ms substeps); the identified one needs about 12. Each
+        robot gets its own count, so that its motion does not depend on the others.
         """
         rate = self.rim_damping * 3.0 * np.maximum(0.5 / self.body_mass,
                                                    self.wheel_distance[:, 0] ** 2
                                                    / self.body_inertia)
-        return max(1, int(math.ceil(dt * float(rate.max()) / MAX_DRIVE_STIFFNESS - 1e-9)))
+        return np.maximum(1, np.ceil(dt * rate / MAX_DRIVE_STIFFNESS - 1e-9)).astype(np.int64)
 
     def delayed_setpoints(self, state: DriveState, setpoints: np.ndarray, dt: float) -> (
         np.ndarray
@@ -469,7 +470,7 @@ class DriveModel:
             state.wheel_speed = rolling_speed
 
     def controller_voltages(
-        self, state: DriveState, setpoints: np.ndarray, dt: float
+        self, state: DriveState, setpoints: np.ndarray, dt: float | np.ndarray
     ) -> np.ndarray:
         """The onboard PI: wheel speed error -> voltages, saturated; conditional anti-windup."""
         error = setpoints - state.wheel_speed
@@ -486,8 +487,9 @@ class DriveModel:
         state: DriveState,
         voltage: np.ndarray,
         contact_speed: np.ndarray,
-        dt: float,
+        dt: float | np.ndarray,
         active: np.ndarray | None = None,
+        feedback: np.ndarray | None = None,
     ) -> np.ndarray:
         """Advance the motors by dt under ``voltage`` (N, 3); return wheel drive forces (N, 3).
 
@@ -495,10 +497,15 @@ class DriveModel:
         ``contact_speed`` (N, 3) is the ground speed under each wheel along its
         drive direction (S_l times the body velocity), m/s. ``active`` (N,)
         masks robots whose motors are powered; the others get zero voltage.
+        ``feedback`` (N, 3) is how the voltage falls with wheel speed, V per rad/s
+        (the PI's k_p where it is not saturated): a slipping wheel's speed is
+        integrated with it, the loop closed, which stays exact for a stiff loop.
         """
         r, n = self.radius, self.n
         if active is not None:
             voltage = voltage * active[:, None]
+            if feedback is not None:
+                feedback = feedback * active[:, None]
         omega_m = n * state.wheel_speed  # eq. (12)
         steady_current = (voltage - self.k_m * omega_m) / self.res  # eqs. (9)-(10), L c' = 0
         if self.full_electrical:
@@ -516,7 +523,8 @@ class DriveModel:
         # traction limit: a wheel that would exceed it slips
         onset = np.abs(drive_force) > self.f_traction
         if state.slipping.any() or onset.any():
-            ground_force = self._slip(state, voltage, contact_speed, drive_force, onset, dt)
+            ground_force = self._slip(state, voltage, contact_speed, drive_force, onset, dt,
+                                      feedback)
         else:
             ground_force = drive_force
         state.current = current
@@ -524,7 +532,7 @@ class DriveModel:
         power = np.einsum("ij,ij->i", voltage, current)
         state.power = power
         # energy drawn from the battery; regenerative braking is not recovered
-        state.energy += np.maximum(power, 0.0) * dt
+        state.energy += np.maximum(power, 0.0) * np.ravel(dt)  # dt: scalar or (N, 1)
         return ground_force
 
     def _slip(
@@ -534,7 +542,8 @@ class DriveModel:
         contact_speed: np.ndarray,
         drive_force: np.ndarray,
         onset: np.ndarray,
-        dt: float,
+        dt: float | np.ndarray,
+        feedback: np.ndarray | None = None,
     ) -> np.ndarray:
         """Ground forces where some wheels slip; advances the slipping wheels' own speed."""
         r, n = self.radius, self.n
@@ -542,11 +551,13 @@ class DriveModel:
         state.slip_direction = np.where(onset, np.sign(drive_force), state.slip_direction)
         slipping = state.slipping | onset
         ground_force = np.where(slipping, state.slip_direction * self.f_traction, drive_force)
-        # a slipping wheel spins on its own inertia: J w' = n tau(w) - r f
+        # a slipping wheel spins on its own inertia: J w' = n tau(w) - r f, with the voltage
+        # U = voltage - feedback (w - w0) of the speed loop
         k_t = self.k_t if self.current_scale is None else self.k_t * self.current_scale
-        damping = n**2 * (k_t * self.k_m / self.res + self.k_l)
+        fb = 0.0 if feedback is None else feedback
+        damping = n * k_t * (fb + n * self.k_m) / self.res + n**2 * self.k_l
         omega_m = n * state.wheel_speed
-        drive = (n * k_t * voltage / self.res
+        drive = (n * k_t * (voltage + fb * state.wheel_speed) / self.res
                  - n * self.k_c * np.tanh(omega_m / self.coulomb_speed) - r * ground_force)
         steady = drive / damping
         decay = np.exp(-damping * dt / self.j_wheel)

@@ -220,6 +220,12 @@ class Contacts:
     touched: np.ndarray  # (N,) bool, in contact at any substep of the last control step
 
 
+def _restore(state: DriveState, kept: DriveState, rows: np.ndarray) -> None:
+    """Put ``rows`` (N,) bool of every field of ``state`` back to ``kept``'s."""
+    for f in dataclasses.fields(state):
+        getattr(state, f.name)[rows] = getattr(kept, f.name)[rows]
+
+
 class World:
     """Arenas with their robots, simulated through pymunk and the Robotino drive model.
 
@@ -262,7 +268,7 @@ class World:
         self.dt = self.control_dt / self.substeps
         self.drive = DriveModel(self.params, full_electrical=full_electrical)
         self.drive_state = DriveState.zeros(self.n_robots, self.drive.history_length(self.dt))
-        # drive updates per substep: more than one when a robot's speed loop is faster than it
+        # (N,) drive updates per substep: more than one where a speed loop is faster than it
         self.micro_steps = self.drive.micro_steps(self.dt)
         # the fused, compiled substep (drive_kernel) when numba is there; the numpy
         # DriveModel otherwise, or when compiled=False (the reference implementation)
@@ -546,7 +552,8 @@ class World:
         drive, state, dt = self.drive, self.drive_state, self.dt
         alpha, wheel_distance = drive.alpha, drive.wheel_distance
         micro = self.micro_steps
-        h = dt / micro
+        h = (dt / micro)[:, None]  # (N, 1) each robot's drive update
+        uniform = bool(np.all(micro == micro[0]))
         out = self._force_rows()
         for _ in range(self.substeps):
             rows = self._read_motion()
@@ -557,17 +564,25 @@ class World:
             if setpoints is not None:
                 delayed = drive.delayed_setpoints(state, setpoints, dt)
             f_sum = np.zeros_like(contact)
-            for m in range(micro):
+            updates = int(micro.max())
+            for m in range(updates):
+                # robots with fewer updates than this one are done: their state is kept
+                done = None if uniform else micro <= m
+                kept = state.copy() if done is not None and done.any() else None
                 drive.sense(state, contact)
                 if setpoints is None:
-                    voltage = held_voltage
+                    voltage, feedback = held_voltage, None
                 else:
                     voltage = drive.controller_voltages(state, delayed, h)
-                f_wheel = drive.step(state, voltage, contact, h, active=mask)
+                    feedback = np.where(np.abs(voltage) < drive.u_max, drive.kp, 0.0)
+                f_wheel = drive.step(state, voltage, contact, h, active=mask, feedback=feedback)
+                if kept is not None:
+                    _restore(state, kept, done)
+                    f_wheel = np.where(done[:, None], 0.0, f_wheel)
                 f_sum += f_wheel
-                if m + 1 < micro:  # the body answers the wheel forces as a free body
+                if m + 1 < updates:  # the body answers the forces as a free body till the next
                     contact = contact + h * np.einsum("nij,nj->ni", drive.coupling, f_wheel)
-            f_wheel = f_sum / micro
+            f_wheel = f_sum / micro[:, None]
             # S_g^T f: the global force and torque of eqs. (6)-(7) in one product
             out[:, 0] = -np.einsum("ij,ij->i", sin_a, f_wheel)
             out[:, 1] = np.einsum("ij,ij->i", cos_a, f_wheel)

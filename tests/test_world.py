@@ -296,7 +296,7 @@ def test_identified_controller_is_stable_at_the_default_substep() -> None:
     command = [0.3, 0.0, 0.0]
     coarse, coarse_pose = speed_trace(identified, command, 30)  # 5 substeps: 20 ms
     fine, fine_pose = speed_trace(identified, command, 30, substeps=50)  # 2 ms substeps
-    assert make_world([(0.0, 0.0, 0.0)], params=[identified]).micro_steps > 5
+    assert make_world([(0.0, 0.0, 0.0)], params=[identified]).micro_steps[0] > 5
     # the delay, then a fast rise to a speed a few per cent short of the command (P droop)
     assert np.all(np.abs(coarse[:1, 0]) < 1e-9)
     assert 0.27 < coarse[-1, 0] < 0.295
@@ -305,6 +305,24 @@ def test_identified_controller_is_stable_at_the_default_substep() -> None:
     # two substeps: the step is spread over one, which keeps the distance travelled)
     np.testing.assert_allclose(coarse[2:], fine[2:], atol=1e-3)
     np.testing.assert_allclose(coarse_pose, fine_pose, atol=2e-3)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_robots_motion_does_not_depend_on_the_other_robots_drives(compiled) -> None:
+    # each robot gets the drive updates its own loop needs, whatever the others need
+    stiff = make_params("robotino2-identified", {"mass": 13.0})
+    light = make_params("robotino2-identified", {"mass": 6.0})
+    alone = make_world([(0.0, 0.0, 0.0)], params=[stiff], compiled=compiled)
+    paired = make_world([(0.0, 0.0, 0.0), (0.9, 0.9, 0.0)], params=[stiff, light],
+                        compiled=compiled)
+    assert paired.micro_steps[1] > paired.micro_steps[0]
+    for k in range(25):
+        command = [0.0, 0.3 if k < 12 else -0.2, 0.8 if k % 5 else 0.0]
+        alone.step(np.array([command]))
+        paired.step(np.array([command, command]))
+    np.testing.assert_array_equal(alone.poses[0], paired.poses[0])
+    np.testing.assert_array_equal(alone.drive_state.wheel_speed[0],
+                                  paired.drive_state.wheel_speed[0])
 
 
 @pytest.mark.parametrize("full_electrical", [False, True])
@@ -318,7 +336,7 @@ def test_compiled_kernel_matches_the_numpy_reference_with_delays_and_micro_steps
               make_params("robotino2-identified", {"drive_delay": 0.0, "mass": 15.0})]
     worlds = [make_world(poses, obstacles=[box], params=params, compiled=c,
                          full_electrical=full_electrical) for c in (True, False)]
-    assert worlds[0].micro_steps > 1
+    assert worlds[0].micro_steps.max() > 1 and worlds[0].micro_steps.min() == 1
     rng = np.random.default_rng(4)
     smooth = np.zeros((4, 3))
     slipped = np.zeros(4)
