@@ -65,6 +65,7 @@ __all__ = [
     "get_scenario",
     "get_suite",
     "list_scenarios",
+    "load_robot_params",
     "load_scenario",
     "random_layout",
     "reachable_robots",
@@ -561,8 +562,10 @@ def _check_robots(s: Scenario, source: str, polys: list[np.ndarray]) -> None:
         )
 
 
-def _check_robot_params(source: str, path: str, robot: RobotSpec) -> None:
+def _check_robot_params(source: str, path: str, robot: RobotSpec,
+                        prefix: str | None = None) -> None:
     """The robot's preset with its params must make valid RobotinoParams (mass > 0, ...)."""
+    where = f"{path}.params" if prefix is None else prefix
     try:
         make_params(robot.preset, robot.params)
     except (ValueError, TypeError) as exc:
@@ -570,8 +573,8 @@ def _check_robot_params(source: str, path: str, robot: RobotSpec) -> None:
             try:
                 make_params(robot.preset, {key: value})
             except (ValueError, TypeError):
-                raise _error(source, f"{path}.params.{key}", value, str(exc)) from None
-        raise _error(source, f"{path}.params", dict(robot.params), str(exc)) from None
+                raise _error(source, _join(where, key), value, str(exc)) from None
+        raise _error(source, where or "params", dict(robot.params), str(exc)) from None
 
 
 def _check_settings(s: Scenario, source: str) -> None:
@@ -1472,6 +1475,33 @@ def _from_yaml_text(text: str, source: str) -> Scenario:
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Read and validate a scenario YAML file (a SafeLoader only, see StrictSafeLoader)."""
     return _from_yaml_text(Path(path).read_text(encoding="utf-8"), str(path))
+
+
+def check_robot_params(params: Mapping[str, Any], preset: str = "robotino2",
+                       source: str = "<params>", path: str = "") -> None:
+    """Robot parameter overrides must be known RobotinoParams fields with valid values on
+    ``preset``; ScenarioError naming ``source``, the field (under ``path``) and the value."""
+    params = {k: tuple(v) if isinstance(v, list) else v for k, v in params.items()}
+    _check_params(source, path or "params", params, text=False)
+    for key in params:
+        if key not in _ROBOT_PARAM_NAMES:
+            raise _error(source, _join(path, key), params[key],
+                         f"unknown robot parameter; {_suggest(key, _ROBOT_PARAM_NAMES)}see "
+                         "RobotinoParams")
+    _check_robot_params(source, path, RobotSpec("robot", (0.0, 0.0, 0.0), preset, params),
+                        prefix=path)
+
+
+def load_robot_params(path: str | os.PathLike[str], preset: str = "robotino2") -> dict[str, Any]:
+    """Robot parameter overrides from a YAML file, in the format of a scenario robot's
+    ``params`` (a mapping of RobotinoParams fields to numbers, or lists for
+    ``wheel_angles_deg``), as ``swarmsearch calibrate`` writes them. An unknown field or a
+    bad value is a ScenarioError naming the file and the field."""
+    source = str(path)
+    data = load_yaml(Path(path).read_text(encoding="utf-8"), source, ScenarioError)
+    params = _Reader(source).params({} if data is None else data, "")
+    check_robot_params(params, preset, source)
+    return params
 
 
 # ---------------------------------------------------------------------------------------------

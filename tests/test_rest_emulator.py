@@ -7,6 +7,7 @@ The emulator runs as a child process (``python -m swarmsearch_env.backends.emula
 
 from __future__ import annotations
 
+import re
 import socket
 import threading
 import time
@@ -350,3 +351,51 @@ def test_reset_is_refused_in_real_time() -> None:
     with Emulator("paper-interaction-4", ["robot_1"]) as emu:
         reply = requests.post(f"{emu.urls['robot_1']}/emulator/reset", json={}, timeout=2)
         assert reply.status_code == 409 and "--lockstep" in reply.json()["error"]
+
+
+def test_an_emulated_robot_takes_parameter_overrides() -> None:
+    """An emulated robot can be given a drive other than the simulated default."""
+    with Emulator("paper-interaction-4", ["robot_3", "robot_1"], lockstep=True,
+                  params={"robot_3": {"drive_delay": 0.3, "mass": 15.0}}) as emu:
+        assert emu.fleet.params[0].drive_delay == 0.3 and emu.fleet.params[0].mass == 15.0
+        assert emu.fleet.params[1].drive_delay == 0.0  # the other robot keeps the scenario's
+        late, on_time = (RobotinoClient(emu.urls[name]) for name in ("robot_3", "robot_1"))
+        for _ in range(2):
+            late.set_omnidrive(0.0, 0.0, 1.0)
+            on_time.set_omnidrive(0.0, 0.0, 1.0)
+            emu.step(1)
+        assert abs(late.odometry().omega) < 1e-9  # 0.2 s in, the command has not arrived
+        assert on_time.odometry().omega > 0.3
+        emu.reset()  # a reset keeps the overrides
+        assert emu.fleet.params[0].drive_delay == 0.3
+    with pytest.raises(ValueError, match="robot_2.*not emulated"):
+        Emulator("paper-interaction-4", ["robot_1"], lockstep=True,
+                 params={"robot_2": {"mass": 12.0}})
+    with pytest.raises(ValueError, match="masss.*did you mean 'mass'"):
+        Emulator("paper-interaction-4", ["robot_1"], lockstep=True,
+                 params={"robot_1": {"masss": 12.0}})
+
+
+def test_emulate_params_files_are_checked_naming_file_and_field(tmp_path, capsys) -> None:
+    from swarmsearch_env.backends.emulator import _params_overrides, main
+
+    good = tmp_path / "drive.yaml"
+    good.write_text("mass: 13.5\ndrive_delay: 0.15\n")
+    assert _params_overrides([str(good)], "paper-interaction-4", ["robot_1", "robot_3"]) == {
+        "robot_1": {"mass": 13.5, "drive_delay": 0.15},
+        "robot_3": {"mass": 13.5, "drive_delay": 0.15}}
+    assert _params_overrides([f"3={good}"], "paper-interaction-4", ["robot_1", "robot_3"]) == {
+        "robot_3": {"mass": 13.5, "drive_delay": 0.15}}
+    bad = tmp_path / "bad.yaml"
+    for text, expected in (("mass: 12\nfriction: 0.1\n", "bad.yaml: friction: .*unknown robot"),
+                           ("drive_delay: -1\n", "bad.yaml: drive_delay: -1.0: .*>= 0"),
+                           ("- 1\n", "bad.yaml: .*expected a mapping")):
+        bad.write_text(text)
+        with pytest.raises(SystemExit):
+            main(["--scenario", "paper-interaction-4", "--robots", "robot_1", "--params",
+                  str(bad), "--base-port", "0"])
+        assert re.search(expected, capsys.readouterr().err), text
+    with pytest.raises(SystemExit):
+        main(["--scenario", "paper-interaction-4", "--robots", "robot_1", "--params",
+              f"robot_2={good}", "--base-port", "0"])
+    assert "robot_2 is not emulated here" in capsys.readouterr().err

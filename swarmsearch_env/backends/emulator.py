@@ -49,7 +49,11 @@ and the emulator's own endpoints (a real robot has none of them):
 The model is the project's own: one :class:`~swarmsearch_env.world.World`
 built from the scenario's arena and obstacles with only the emulated robots in
 it (the lab has the real obstacles; the swarm's simulated robots are not
-physically there). Odometry is integrated from the wheel encoder speeds, so
+physically there). Each robot's drive is its scenario preset and params, with
+overrides on top (``params``, ``--params [ROBOT=]FILE``: the format of a
+scenario robot's ``params``, e.g. a ``swarmsearch calibrate`` result), so that
+an emulated robot can move unlike the simulated default (another mass, friction,
+controller, a command delay). Odometry is integrated from the wheel encoder speeds, so
 wheel slip shows up as odometry error, plus a configurable scale error, drift
 and noise (:class:`OdometryNoise`); like a real Robotino's it starts at
 (0, 0, 0) at the robot's start pose (the odometry frame) and ``seq`` counts one
@@ -77,7 +81,8 @@ with the traceback; the client gets a 500 JSON reply); ``--log-level`` sets the 
 Command line (prints ``robot_1 http://127.0.0.1:8081`` per robot when ready)::
 
     python -m swarmsearch_env.backends.emulator --scenario paper-interaction-4 \\
-        --robots robot_1,robot_3 --base-port 8081 [--lockstep] [--host H] [--log-level L]
+        --robots robot_1,robot_3 --base-port 8081 [--lockstep] [--host H] [--log-level L] \\
+        [--params robot_1=drive.yaml]
 """
 
 from __future__ import annotations
@@ -99,7 +104,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -110,7 +115,7 @@ import numpy as np
 
 from ..logs import LOG_LEVELS, configure_logging
 from ..robotino import wheel_speeds_to_body
-from ..scenario import Scenario, get_scenario
+from ..scenario import Scenario, check_robot_params, get_scenario, load_robot_params
 from ..sensors import IRSensors, IRSpec, StaticGeometry, distance_to_volts
 from ..world import World
 
@@ -244,6 +249,7 @@ class EmulatedFleet:
         config: EmulatorConfig | None = None,
         seed: int = 0,
         lockstep: bool = False,
+        params: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
         specs = {r.name: r for r in scenario.robots}
         unknown = [name for name in robots if name not in specs]
@@ -252,8 +258,17 @@ class EmulatedFleet:
                 f"robots to emulate must be distinct robot names of scenario {scenario.name!r} "
                 f"({', '.join(sorted(specs))}), got {list(robots)}"
             )
+        overrides = dict(params or {})
+        strangers = sorted(set(overrides) - set(robots))
+        if strangers:
+            raise ValueError(f"parameter overrides for {strangers}, which are not emulated here "
+                             f"({', '.join(robots)})")
+        for name, values in overrides.items():
+            check_robot_params(values, specs[name].preset, f"params of {name}")
         # the emulated robots are physically simulated here, whatever their kind in the swarm
-        chosen = tuple(replace(specs[name], kind="sim") for name in robots)
+        chosen = tuple(replace(specs[name], kind="sim",
+                               params={**specs[name].params, **overrides.get(name, {})})
+                       for name in robots)
         own = replace(scenario, robots=chosen, faults=())
         # the first World.step may load a compiled kernel (about a second): take that hit
         # on a scratch world now, not under the lock while clients wait for replies
@@ -836,6 +851,8 @@ class Emulator:
     lockstep: bool = False
     seed: int = 0
     config: EmulatorConfig = field(default_factory=EmulatorConfig)
+    # robot name -> RobotinoParams overrides on top of the scenario's (see EmulatedFleet)
+    params: Mapping[str, Mapping[str, Any]] | None = None
 
     def __post_init__(self) -> None:
         scenario = get_scenario(self.scenario) if isinstance(self.scenario, str) else self.scenario
@@ -847,7 +864,8 @@ class Emulator:
         if not 0 <= self.base_port <= 65535 - len(robots):
             raise ValueError(f"base_port out of range: {self.base_port}")
         self.fleet = EmulatedFleet(
-            scenario, robots, config=self.config, seed=self.seed, lockstep=self.lockstep
+            scenario, robots, config=self.config, seed=self.seed, lockstep=self.lockstep,
+            params=self.params,
         )
         self.stopping = threading.Event()
         self._servers: list[_RobotServer] = []
@@ -1037,13 +1055,16 @@ def run_emulator(
     seed: int = 0,
     *,
     config: EmulatorConfig | None = None,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> None:
     """Serve the emulated robots until interrupted (Ctrl-C or SIGTERM).
 
     Prints ``<robot> <url>`` per robot, flushed, once all ports are bound.
+    ``params``: robot name -> RobotinoParams overrides (see EmulatedFleet).
     """
     emulator = Emulator(scenario_name_or_path, robots, base_port=base_port, host=host,
-                        lockstep=lockstep, seed=seed, config=config or EmulatorConfig())
+                        lockstep=lockstep, seed=seed, config=config or EmulatorConfig(),
+                        params=params)
     done = threading.Event()
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, lambda signum, frame: done.set()) if in_main else None
@@ -1059,6 +1080,33 @@ def run_emulator(
         emulator.stop()
         if in_main:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _params_overrides(items: Sequence[str], scenario_name: str,
+                      robots: Sequence[str] | None) -> dict[str, dict[str, Any]]:
+    """``--params [ROBOT=]FILE`` items -> robot name -> overrides (files read and checked)."""
+    if not items:
+        return {}
+    scenario = get_scenario(scenario_name)
+    emulated = list(robots) if robots else [r.name for r in scenario.robots if r.kind == "real"]
+    presets = {r.name: r.preset for r in scenario.robots}
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        robot, sep, path = item.partition("=")
+        if not sep:
+            robot, path = "", item
+        elif robot and not robot.startswith("robot_") and robot.isdigit():
+            robot = f"robot_{robot}"
+        targets = [robot] if robot else emulated
+        for name in targets:
+            if name not in emulated:
+                raise ValueError(f"--params {item}: {name} is not emulated here "
+                                 f"({', '.join(emulated)})")
+            if not Path(path).is_file():
+                raise ValueError(f"--params {item}: no such file {path!r}")
+            preset = presets.get(name, "robotino2")  # an unknown robot: the fleet says so
+            out[name] = {**out.get(name, {}), **load_robot_params(path, preset)}
+    return out
 
 
 def main(argv: Sequence[str] | None = None,
@@ -1089,6 +1137,11 @@ def main(argv: Sequence[str] | None = None,
                         help="relative odometry speed noise std")
     parser.add_argument("--log-level", choices=LOG_LEVELS, default="WARNING",
                         help="log at this level and above to stderr (DEBUG: every request)")
+    parser.add_argument("--params", action="append", default=[], metavar="[ROBOT=]FILE",
+                        help="robot parameter overrides from a YAML file in the format of a "
+                             "scenario robot's params (e.g. what swarmsearch calibrate wrote), "
+                             "for every emulated robot or, with ROBOT=, for that one; repeat "
+                             "for more robots (default: the scenario's parameters)")
     args = parser.parse_args(argv)
     configure_logging(args.log_level)
     robots = [r for r in args.robots.split(",") if r] if args.robots else None
@@ -1098,8 +1151,9 @@ def main(argv: Sequence[str] | None = None,
             ir_noise_volts=args.ir_noise,
             distance_units=args.distance_units,
         )
+        params = _params_overrides(args.params, args.scenario, robots)
         run_emulator(args.scenario, robots, args.base_port, args.host, args.lockstep,
-                     args.seed, config=config)
+                     args.seed, config=config, params=params)
     except ValueError as exc:  # includes ScenarioError
         parser.error(str(exc))
     except OSError as exc:
