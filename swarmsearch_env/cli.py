@@ -1,4 +1,5 @@
-"""The ``swarmsearch`` command: list scenarios, run a search, emulate robots, sweep, train."""
+"""The ``swarmsearch`` command: list scenarios, run a search, emulate or calibrate robots, sweep,
+train."""
 
 from __future__ import annotations
 
@@ -183,6 +184,71 @@ def _cmd_emulate(argv: Sequence[str]) -> int:
     return int(emulator_main(list(argv), prog="swarmsearch emulate") or 0)
 
 
+def _calibration_outputs(out: str) -> dict[str, Path]:
+    """The files of ``calibrate --out robot.yaml``: robot.yaml, its report, plot, recording."""
+    path = Path(out)
+    stem = path.with_suffix("") if path.suffix in (".yaml", ".yml") else path
+    return {"params": path, "report": stem.with_name(stem.name + ".report.json"),
+            "plot": stem.with_name(stem.name + ".heldout.png"),
+            "recording": stem.with_name(stem.name + ".record.json")}
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from . import calibration as cal
+    from .backends.rest import RobotinoClient
+    from .robotino import make_params
+    from .scenario import load_robot_params
+
+    configure_logging(args.log_level)
+    if (args.real is None) == (args.from_record is None):
+        raise ValueError("give the robot to calibrate (--real URL) or a recording to fit again "
+                         "(--from-record FILE)")
+    outputs = _calibration_outputs(args.out)
+    if outputs["params"].suffix not in (".yaml", ".yml"):
+        raise ValueError(f"--out {args.out}: expected a .yaml file (the robot params)")
+    if not outputs["params"].parent.is_dir():
+        raise ValueError(f"--out {args.out}: no folder {outputs['params'].parent}")
+    existing = [str(p) for p in outputs.values() if p.exists()]
+    if existing and not args.force:
+        raise ValueError(f"{', '.join(existing)} exist(s): give another --out, or add --force "
+                         "to overwrite")
+    base = load_robot_params(args.params, args.preset) if args.params else {}
+    params = make_params(args.preset, base)
+    if args.from_record is not None:
+        recording = cal.read_recording(args.from_record)
+        print(f"fitting {args.from_record} ({recording.duration:.1f} s of {recording.url})",
+              file=sys.stderr)
+    else:
+        excitation = cal.Excitation.scaled(args.max_speed, args.max_turn_rate)
+        area = cal.parse_area(args.free_area)
+        cal.check_area(excitation, area, params.body_radius)
+        client = RobotinoClient(args.real, timeout=args.timeout, sid="calibrate",
+                                distance_units=args.distance_units)
+        mode = "lockstep emulator" if args.lockstep else "real time"
+        print(f"calibrating {args.real} ({mode}): {excitation.duration:.1f} s of speed steps up "
+              f"to {args.max_speed:g} m/s and {args.max_turn_rate:g} rad/s in a "
+              f"{area[0]:g} x {area[1]:g} m free area; stops on a bumper contact or an IR "
+              f"distance below {args.stop_distance:g} m", file=sys.stderr)
+        try:
+            recording = cal.record(client, excitation, lockstep=args.lockstep,
+                                   stop_distance=args.stop_distance)
+        finally:
+            client.close()
+        print("fitting the drive model ...", file=sys.stderr)
+    try:
+        result = cal.fit(recording, args.preset, base)
+    except cal.CalibrationError as exc:
+        raise cal.CalibrationError(f"the fit failed: {exc}; nothing was written") from exc
+    cal.write_recording(recording, outputs["recording"])
+    cal.write_report(result, outputs["report"])
+    cal.plot_heldout(result, outputs["plot"])
+    cal.write_params(result, outputs["params"])
+    print(result.summary())
+    print(f"wrote {outputs['params']} (robot params), {outputs['report'].name}, "
+          f"{outputs['plot'].name}, {outputs['recording'].name}")
+    return 0
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .sweeps import main_sweep
 
@@ -264,6 +330,55 @@ def build_parser() -> argparse.ArgumentParser:
                      help="no progress bars on stderr (default: show them)")
     run.set_defaults(func=_cmd_run)
 
+    calibrate = sub.add_parser(
+        "calibrate", help="identify a robot's drive from its REST interface",
+        description="Drive one Robotino (or emulated one) through a short, safe excitation of "
+                    "speed steps along x, y and in rotation (about 40 s), record its odometry "
+                    "and fit the drive model's parameters: write them as robot params "
+                    "overrides (--out, for a scenario's robot params or swarmsearch emulate "
+                    "--params), with a report, a plot of the held-out responses and the "
+                    "recording beside it.")
+    calibrate.add_argument("--real", default=None, metavar="URL",
+                           help="the robot's REST interface, e.g. http://192.168.0.1 (default: "
+                                "none; give it or --from-record)")
+    calibrate.add_argument("--out", required=True,
+                           help="the params file to write (.yaml); the report, plot and "
+                                "recording go beside it (robot.report.json, robot.heldout.png, "
+                                "robot.record.json)")
+    calibrate.add_argument("--free-area", default=None, metavar="LxW",
+                           help="the clear rectangle around the robot, centred on it: L m along "
+                                "its heading by W m across, or L for a square; refused if the "
+                                "excitation needs more (it says how much; required with --real)")
+    calibrate.add_argument("--lockstep", action="store_true",
+                           help="the robot is a lockstep emulator: step it once per command "
+                                "(fast) instead of pacing to the clock (default: off)")
+    calibrate.add_argument("--max-speed", type=positive_float, default=0.3,
+                           help="largest speed step, m/s; the steps are 1/3, 2/3 and 3/3 of it "
+                                "(default: %(default)s)")
+    calibrate.add_argument("--max-turn-rate", type=positive_float, default=1.8,
+                           help="largest rotation step, rad/s (default: %(default)s)")
+    calibrate.add_argument("--stop-distance", type=positive_float, default=0.12,
+                           help="stop when an IR sensor reads closer than this, m "
+                                "(default: %(default)s)")
+    calibrate.add_argument("--preset", default="robotino2",
+                           help="robot preset the fit starts from and keeps for what it cannot "
+                                "identify (default: %(default)s)")
+    calibrate.add_argument("--params", default=None, metavar="FILE",
+                           help="robot params overrides on top of the preset, as a scenario "
+                                "robot's params (default: none)")
+    calibrate.add_argument("--timeout", type=positive_float, default=0.25,
+                           help="s to wait for each reply (default: %(default)s)")
+    calibrate.add_argument("--distance-units", choices=("metres", "volts"), default="metres",
+                           help="what the robot's IR distances are in (default: %(default)s)")
+    calibrate.add_argument("--from-record", default=None, metavar="FILE",
+                           help="fit a recording written by an earlier calibration again, "
+                                "without a robot (default: none)")
+    calibrate.add_argument("--force", action="store_true",
+                           help="overwrite the files of an earlier calibration (default: off)")
+    calibrate.add_argument("--log-level", choices=LOG_LEVELS, default="WARNING",
+                           help="log level of the package's loggers (default: %(default)s)")
+    calibrate.set_defaults(func=_cmd_calibrate)
+
     sweep = sub.add_parser("sweep", help="run a fault-tolerance sweep from a YAML spec")
     sweep.add_argument("spec", help="the sweep spec, a YAML file (see examples/sweeps/)")
     sweep.add_argument("--out", default=None,
@@ -300,6 +415,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"swarmsearch: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # a calibration that could not finish (CalibrationError)
+        from .calibration import CalibrationError
+
+        if not isinstance(exc, CalibrationError):
+            raise
+        print(f"swarmsearch {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except ModuleNotFoundError as exc:  # an optional dependency (an extra) is missing
         from .extras import missing_extra
 
