@@ -13,20 +13,25 @@ a simulated robot answers the same commands the same way.
    With the defaults it takes 38.5 s and stays within +-0.45 m of the start;
    :meth:`Excitation.required_area` is the clear square it needs.
 2. :func:`record`: sends the commands every 100 ms (the drive stops 200 ms
-   after the last one), reads odometry, bumper, IR distances and the power
-   management after each, and stops the robot (and raises
-   :class:`CalibrationAborted`) on a bumper contact, an IR distance below the
-   stop distance, or a robot that stops answering. Against a lockstep
-   emulator it steps the emulator once per command (fast); against a real
-   robot it paces itself by the clock.
+   after the last one), reads the odometry (4 times per period in real time,
+   stamping each new ``seq``), bumper, IR distances and the power management,
+   and stops the robot (and raises :class:`CalibrationAborted`) on a bumper
+   contact, an IR distance below the stop distance, or a robot that stops
+   answering; it never leaves the robot moving. Against a lockstep emulator it
+   steps the emulator once per command (fast); against a real robot it paces
+   itself by the clock.
 3. :func:`fit`: replays the recorded commands through the project's own
    :class:`~swarmsearch_env.world.World` (the model the simulated robots and
    the emulator run), one robot per parameter set in one batch, and fits the
-   odometry speeds by Levenberg-Marquardt on a handful of parameters (a
-   delay grid first, then log-scaled parameters, a finite-difference Jacobian).
-   The uncertainty is the Jacobian's at the optimum with the residuals' own
-   spread; a parameter whose uncertainty at the nominal odometry noise exceeds
-   5 % is not identified: it keeps its default, and the reason is given.
+   odometry speeds by Levenberg-Marquardt on a handful of parameters (a grid of
+   delays and of the given and the identified controller first, then
+   log-scaled parameters, a finite-difference Jacobian). Samples at which the
+   simulated wheels slip, and outliers, are left out of each comparison. The
+   uncertainty is the sandwich estimate at the optimum. A parameter whose
+   uncertainty at the nominal odometry noise (1 % of the speeds) exceeds 10 %
+   (10 ms for the delay, 1 % for the odometry scale) is not identified: it keeps
+   its default and the reason is given; only a delay that the data bound to an
+   odometry period, and whose default fits far worse, keeps its fitted value.
 4. :func:`write_params` writes the fitted values as robot ``params`` overrides
    (the format a scenario robot's ``params`` and ``swarmsearch emulate
    --params`` take), :func:`write_report` the report (JSON) and
@@ -110,8 +115,9 @@ _UNITS = {"drive_delay": "s", "mass": "kg", "yaw_inertia": "kg m^2", "speed_kp":
 
 # what a calibration leaves alone, and why
 NOT_FITTED: dict[str, str] = {
-    "traction_coefficient": "the excitation keeps the wheels from slipping (slipping on purpose "
-                            "is not safe), so traction never limits the response",
+    "traction_coefficient": "the speed steps are chosen not to slip the wheels of a drive like "
+                            "the default (slipping on purpose is not safe), so traction hardly "
+                            "shapes the response",
     "rotor_inertia": "acts only through the effective mass and yaw inertia, which are fitted",
     "wheel_inertia": "acts only through the effective mass and yaw inertia, which are fitted",
     "wheel_radius": "the odometry uses the same figure, so an error in it is invisible without "
@@ -920,12 +926,11 @@ def fit(
             _, sd_floor = _to_value_std(name, float(theta[i]), max(cov[i, i], nominal[i, i]),
                                         model.defaults[name])
             values[name], std[name] = value, sd
-            if name == "drive_delay" and sd_floor > 0.5 * DELAY_TOLERANCE:
-                # a profile: a drive faster than the odometry period makes the response step
-                # with the delay, which a derivative does not see
+            if name == "drive_delay":
+                # and on a profile: a drive faster than the odometry period makes the response
+                # step with the delay, which a derivative does not see
                 delay_range = _delay_profile(model, free, theta, fixed, scale, spread)
                 sd_floor = max(min(sd_floor, 0.05), 0.5 * (delay_range[1] - delay_range[0]))
-            if name == "drive_delay":
                 rel_floor[name] = sd_floor / DELAY_TOLERANCE * max_relative_error
             else:
                 rel_floor[name] = sd_floor / abs(value)

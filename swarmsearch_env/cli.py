@@ -219,6 +219,11 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         print(f"fitting {args.from_record} ({recording.duration:.1f} s of {recording.url})",
               file=sys.stderr)
     else:
+        if args.max_speed > params.max_linear_speed or (
+                args.max_turn_rate > params.max_angular_speed):
+            raise ValueError(f"--max-speed and --max-turn-rate must stay within the robot's "
+                             f"limits, {params.max_linear_speed:g} m/s and "
+                             f"{params.max_angular_speed:g} rad/s")
         excitation = cal.Excitation.scaled(args.max_speed, args.max_turn_rate)
         area = cal.parse_area(args.free_area)
         cal.check_area(excitation, area, params.body_radius)

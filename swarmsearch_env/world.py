@@ -2,9 +2,9 @@
 
 A :class:`World` is built from a :class:`~swarmsearch_env.scenario.Scenario`
 and stepped one control period at a time. Each control step runs several
-physics substeps; at every substep the drive model (onboard PI, DC motors,
-traction limit; :mod:`swarmsearch_env.robotino`) turns the held omnidrive
-commands into wheel forces, which become a body force and torque (eqs. 6-7)
+physics substeps; at every substep the drive model (command delay, onboard PI, DC
+motors, traction limit; :mod:`swarmsearch_env.robotino`) turns the held
+omnidrive commands into wheel forces, which become a body force and torque (eqs. 6-7)
 applied to a pymunk body whose mass matrix is M of eq. (5). Robot state is read
 and forces written with pymunk's batch API, one call for all robots.
 
