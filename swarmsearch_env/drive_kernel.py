@@ -97,7 +97,6 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
                     wheel_speed[i, j] = contact[j] / r
                 ws = wheel_speed[i, j]
                 # onboard PI with conditional anti-windup
-                feedback = 0.0  # how u falls with the wheel speed (for a slipping wheel)
                 if use_pi:
                     error = target_speed[j] - ws
                     integ = integrator[i, j] + p[KI] * h * error
@@ -105,13 +104,10 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
                     u = min(max(unclipped, -p[U_MAX]), p[U_MAX])
                     if not (unclipped != u and error * unclipped > 0.0):
                         integrator[i, j] = integ
-                    if abs(u) < p[U_MAX]:
-                        feedback = p[KP]
                 else:
                     u = min(max(setpoints[i, j], -p[U_MAX]), p[U_MAX])
                 if not active[i]:
                     u = 0.0
-                    feedback = 0.0
                 omega_m = n * ws  # eq. (12)
                 steady = (u - p[K_M] * omega_m) / p[RES]  # eqs. (9)-(10)
                 if full_electrical:
@@ -127,11 +123,10 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
                     if not slipping[i, j]:
                         slip_direction[i, j] = 1.0 if drive_force > 0.0 else -1.0
                     f = slip_direction[i, j] * p[F_TRACTION]
-                    # a slipping wheel spins on its own inertia: J w' = n tau(w) - r f, with
-                    # the voltage u - feedback (w - ws) of the speed loop
+                    # a slipping wheel spins on its own inertia: J w' = n tau(w) - r f
                     k_t = p[K_T] * current_scale[i, j]
-                    damping = n * k_t * (feedback + n * p[K_M]) / p[RES] + n * n * p[K_L]
-                    drive = (n * k_t * (u + feedback * ws) / p[RES]
+                    damping = n * n * (k_t * p[K_M] / p[RES] + p[K_L])
+                    drive = (n * k_t * u / p[RES]
                              - n * p[K_C] * math.tanh(omega_m / p[COULOMB_SPEED]) - r * f)
                     target = drive / damping
                     new_speed = target + (ws - target) * math.exp(-damping * h / p[J_WHEEL])

@@ -489,7 +489,6 @@ class DriveModel:
         contact_speed: np.ndarray,
         dt: float | np.ndarray,
         active: np.ndarray | None = None,
-        feedback: np.ndarray | None = None,
     ) -> np.ndarray:
         """Advance the motors by dt under ``voltage`` (N, 3); return wheel drive forces (N, 3).
 
@@ -497,15 +496,10 @@ class DriveModel:
         ``contact_speed`` (N, 3) is the ground speed under each wheel along its
         drive direction (S_l times the body velocity), m/s. ``active`` (N,)
         masks robots whose motors are powered; the others get zero voltage.
-        ``feedback`` (N, 3) is how the voltage falls with wheel speed, V per rad/s
-        (the PI's k_p where it is not saturated): a slipping wheel's speed is
-        integrated with it, the loop closed, which stays exact for a stiff loop.
         """
         r, n = self.radius, self.n
         if active is not None:
             voltage = voltage * active[:, None]
-            if feedback is not None:
-                feedback = feedback * active[:, None]
         omega_m = n * state.wheel_speed  # eq. (12)
         steady_current = (voltage - self.k_m * omega_m) / self.res  # eqs. (9)-(10), L c' = 0
         if self.full_electrical:
@@ -523,8 +517,7 @@ class DriveModel:
         # traction limit: a wheel that would exceed it slips
         onset = np.abs(drive_force) > self.f_traction
         if state.slipping.any() or onset.any():
-            ground_force = self._slip(state, voltage, contact_speed, drive_force, onset, dt,
-                                      feedback)
+            ground_force = self._slip(state, voltage, contact_speed, drive_force, onset, dt)
         else:
             ground_force = drive_force
         state.current = current
@@ -543,7 +536,6 @@ class DriveModel:
         drive_force: np.ndarray,
         onset: np.ndarray,
         dt: float | np.ndarray,
-        feedback: np.ndarray | None = None,
     ) -> np.ndarray:
         """Ground forces where some wheels slip; advances the slipping wheels' own speed."""
         r, n = self.radius, self.n
@@ -551,13 +543,11 @@ class DriveModel:
         state.slip_direction = np.where(onset, np.sign(drive_force), state.slip_direction)
         slipping = state.slipping | onset
         ground_force = np.where(slipping, state.slip_direction * self.f_traction, drive_force)
-        # a slipping wheel spins on its own inertia: J w' = n tau(w) - r f, with the voltage
-        # U = voltage - feedback (w - w0) of the speed loop
+        # a slipping wheel spins on its own inertia: J w' = n tau(w) - r f
         k_t = self.k_t if self.current_scale is None else self.k_t * self.current_scale
-        fb = 0.0 if feedback is None else feedback
-        damping = n * k_t * (fb + n * self.k_m) / self.res + n**2 * self.k_l
+        damping = n**2 * (k_t * self.k_m / self.res + self.k_l)
         omega_m = n * state.wheel_speed
-        drive = (n * k_t * (voltage + fb * state.wheel_speed) / self.res
+        drive = (n * k_t * voltage / self.res
                  - n * self.k_c * np.tanh(omega_m / self.coulomb_speed) - r * ground_force)
         steady = drive / damping
         decay = np.exp(-damping * dt / self.j_wheel)

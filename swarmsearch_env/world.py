@@ -571,11 +571,10 @@ class World:
                 kept = state.copy() if done is not None and done.any() else None
                 drive.sense(state, contact)
                 if setpoints is None:
-                    voltage, feedback = held_voltage, None
+                    voltage = held_voltage
                 else:
                     voltage = drive.controller_voltages(state, delayed, h)
-                    feedback = np.where(np.abs(voltage) < drive.u_max, drive.kp, 0.0)
-                f_wheel = drive.step(state, voltage, contact, h, active=mask, feedback=feedback)
+                f_wheel = drive.step(state, voltage, contact, h, active=mask)
                 if kept is not None:
                     _restore(state, kept, done)
                     f_wheel = np.where(done[:, None], 0.0, f_wheel)
