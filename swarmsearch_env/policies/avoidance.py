@@ -355,8 +355,12 @@ class ObstacleAvoidance:
     """The avoidance layer of all robots, with each robot's IR memory and following state."""
 
     def __init__(self, config: AvoidanceConfig, n_robots: int, body_radius: np.ndarray,
-                 control_dt: float = 0.1) -> None:
+                 control_dt: float = 0.1,
+                 arena_bounds: tuple[float, float, float, float] | None = None) -> None:
         self.config = config
+        # (xmin, xmax, ymin, ymax) of the arena's walls, which the robots know: two hits on one
+        # wall are a flat surface, never a corner between them
+        self.arena_bounds = arena_bounds
         self.n = n_robots
         self.body_radius = np.asarray(body_radius, dtype=float)
         self.offsets = np.arange(config.n_sensors) * config.sensor_spacing
@@ -407,6 +411,8 @@ class ObstacleAvoidance:
         self.follow_until = np.full(self.n, -np.inf)
         self.yield_until = np.full(self.n, -np.inf)  # s, yielding to a neighbour until then
         self.turned_back = np.full(self.n, -np.inf)  # s, when the boundary was last followed back
+        self.dead_end = np.zeros(self.n, dtype=bool)  # the boundary followed ran into an end
+        self.dead_ends = np.zeros(self.n, dtype=int)  # dead ends met on this side so far
         self.blocked = np.zeros(self.n, dtype=bool)
         self.stuck = np.zeros(self.n, dtype=bool)  # no safe velocity near the desired one
         self.squeezing = np.zeros(self.n, dtype=bool)  # on the tight level (module docstring)
@@ -595,6 +601,11 @@ class ObstacleAvoidance:
         off = np.abs(rel[..., 0] * along[:, :, None, 1] - rel[..., 1] * along[:, :, None, 0])
         beyond = (s < -cfg.flat_extension) | (s > length[..., None] + cfg.flat_extension)
         flat = np.any(known_seen[:, None, :] & beyond & (off < cfg.flat_tolerance), axis=2)
+        if self.arena_bounds is not None:
+            xmin, xmax, ymin, ymax = self.arena_bounds
+            for axis, wall in ((0, xmin), (0, xmax), (1, ymin), (1, ymax)):
+                flat |= (np.abs(a[..., axis] - wall) < cfg.flat_tolerance) & (
+                    np.abs(b[..., axis] - wall) < cfg.flat_tolerance)
         middle = 0.5 * (a + b)
         to_robot = position[:, None, :] - middle
         to_robot /= np.maximum(np.linalg.norm(to_robot, axis=-1), 1e-9)[..., None]
@@ -787,12 +798,13 @@ class ObstacleAvoidance:
         follow_speed = np.clip(braking_limit(min_gap, cfg.tight_gap, cfg.brake_accel,
                                              cfg.reaction_time), 0.05, cfg.follow_speed)
         follow_query = v + follow_speed[:, None] * tangent
+        off_wall = follow_speed[:, None] * (0.5 * tangent - wall)  # back off, still rounding
         moves = project_velocity(
             np.concatenate([follow_query, follow_query, cfg.follow_speed * away,
-                            cfg.follow_speed * away]),
-            np.concatenate([directions] * 4),
+                            cfg.follow_speed * away, off_wall]),
+            np.concatenate([directions] * 5),
             np.concatenate([comfort, self._level_limits(c, tangent), comfort,
-                            self._level_limits(c, away)])).reshape(4, n, 2)
+                            self._level_limits(c, away), comfort])).reshape(5, n, 2)
         follow_moves = (np.linalg.norm(moves[0], axis=1) >= 0.25 * speed) | ~self._in_passage(
             c, tangent)
         follow = np.where(follow_moves[:, None], moves[0], moves[1])
@@ -804,9 +816,19 @@ class ObstacleAvoidance:
         # most once every turn_back_after seconds
         dead_end = following & (np.linalg.norm(follow, axis=1) < 0.25 * np.minimum(
             speed, follow_speed))
-        turn_back = dead_end & (time - self.turned_back[idx] > cfg.turn_back_after)
+        # in the open the first dead end of a side is taken for a convex corner come too close
+        # (touching it, the points round it leave no way along it): the robot backs off the
+        # boundary, still rounding it, and follows on; a second dead end turns it back
+        open_end = dead_end & ~self._in_passage(c, tangent)
+        new_end = dead_end & ~self.dead_end[idx]
+        self.dead_ends[idx] = np.where(following, self.dead_ends[idx] + new_end, 0)
+        backing_off = open_end & (self.dead_ends[idx] <= 1)
+        v = np.where(backing_off[:, None], moves[4], v)
+        turn_back = dead_end & ~backing_off & (time - self.turned_back[idx] > cfg.turn_back_after)
         self.side[idx] = np.where(turn_back, -self.side[idx], self.side[idx])
         self.turned_back[idx] = np.where(turn_back, time, self.turned_back[idx])
+        self.dead_ends[idx] = np.where(turn_back, 0, self.dead_ends[idx])
+        self.dead_end[idx] = dead_end
         # head-on in a passage where going round is blocked too: the tie-break picks the one
         # that yields
         stuck = dead_end & self._in_passage(c, unit)

@@ -146,7 +146,7 @@ class SwarmPolicy(Policy):
         self.action_high = np.stack([env.action_space(a).high for a in self.agents]).astype(float)
         self.motion = motion
         self.avoidance = ObstacleAvoidance(motion.avoidance, len(self.agents), self.body_radius,
-                                           self.control_dt)
+                                           self.control_dt, env.scenario.arena.bounds())
         self.n = len(self.agents)
         self.rng = np.random.default_rng()
         self.step_count = 0
@@ -286,15 +286,21 @@ class WaypointPolicy(SwarmPolicy):
         self.improved_at[:] = 0.0
         self.reset_iterations()
 
-    def stagnating(self, batch: ObservationBatch, after: float) -> np.ndarray:
+    def stagnating(self, batch: ObservationBatch, after: float,
+                   tolerance: float = 0.0) -> np.ndarray:
         """(N,) bool: the swarm best a robot is told of has not improved for ``after`` s.
 
         Each robot judges from its own observation. A swarm stuck at a best that
         nobody can reach (say, the spot where a failed robot stands) then explores.
+        An improvement counts when the best fell by more than ``tolerance`` (a share of
+        its magnitude) since the last one that counted, so that robots jostling at a
+        local optimum, each bettering the best by millimetres, do not hold it off.
         """
         idx = batch.index
-        better = batch.swarm_best_value < self.best_known[idx]
-        self.best_known[idx] = np.where(better, batch.swarm_best_value, self.best_known[idx])
+        value = batch.swarm_best_value
+        known = self.best_known[idx]
+        better = value < known - tolerance * np.where(np.isfinite(known), np.abs(known), 0.0)
+        self.best_known[idx] = np.where(better, value, known)
         self.improved_at[idx] = np.where(better, self.time, self.improved_at[idx])
         return self.time - self.improved_at[idx] > after
 

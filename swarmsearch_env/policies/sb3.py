@@ -128,6 +128,7 @@ class _SlotView:
         robots = list(template.possible_agents)
         self.possible_agents = [f"slot_{j}" for j in range(n_slots)]
         self.layout = template.layout
+        self.scenario = template.scenario  # its arena (every arena of a VecEnv has the same)
         self.control_dt = template.control_dt
         self.obs_size = template.obs_size
         self.robot_params = {s: template.robot_params[robots[j % len(robots)]]
