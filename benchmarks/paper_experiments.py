@@ -37,7 +37,7 @@ from search_quality import run_one, wilson  # noqa: E402
 
 PAPER = {"paper-interaction-4": 189.0, "paper-mixed-8": 165.0}
 ROWS = (("mechanical-pso@paper", None), ("mechanical-pso", None))
-CALIBRATION_CAPS = (0.03, 0.035, 0.04, 0.05, 0.06)
+CALIBRATION_CAPS = (0.03, 0.04, 0.045, 0.05, 0.055, 0.06)
 
 
 def run(tasks: list[dict], workers: int) -> list[dict]:
@@ -81,6 +81,8 @@ def main() -> None:
                         help="s; the scenarios' own 300 s would cut the paper-preset runs")
     parser.add_argument("--calibrate", action="store_true",
                         help="run Sec. 4.2 with the preset at several speed caps")
+    parser.add_argument("--caps", type=float, nargs="+", default=list(CALIBRATION_CAPS),
+                        help="m/s, the speed caps of --calibrate")
     parser.add_argument("--workers", type=int, default=os.cpu_count())
     args = parser.parse_args()
     head = ("| experiment | paper: pure search time | policy | speed cap | runs | "
@@ -93,9 +95,9 @@ def main() -> None:
         name = "paper-interaction-4"
         tasks = [{"layout": name, "cap": cap, "policy": "mechanical-pso@paper", "n": None,
                   "seed": seed, "max_time": args.max_time}
-                 for cap in CALIBRATION_CAPS for seed in range(args.seeds)]
+                 for cap in args.caps for seed in range(args.seeds)]
         rows = run(tasks, args.workers)
-        for cap in CALIBRATION_CAPS:
+        for cap in args.caps:
             print(line(name, "mechanical-pso@paper", cap, [r for r in rows if r["cap"] == cap]))
         return
     tasks = [{"layout": name, "cap": cap, "policy": policy, "n": None, "seed": seed,
