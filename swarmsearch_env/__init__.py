@@ -7,11 +7,13 @@ learned policies.
 
     >>> import swarmsearch_env
     >>> env = swarmsearch_env.parallel_env(scenario="paper-arena")
+    >>> env = swarmsearch_env.parallel_env("paper-arena", config=EnvConfig(max_time=60))
     >>> batch = swarmsearch_env.batched_env("paper-arena", n_arenas=64)  # arrays, many arenas
 """
 
 from .batched import BatchedSwarmSearch, batched_env
-from .env import RewardWeights, SwarmSearchEnv, env, observation_layout, parallel_env, raw_env
+from .config import EnvConfig, RewardWeights
+from .env import SwarmSearchEnv, env, observation_layout, parallel_env, raw_env
 from .robotino import ROBOTINO2, ROBOTINO3, RobotinoParams, make_params
 from .scenario import Scenario, ScenarioError, get_scenario, list_scenarios, load_scenario
 
@@ -19,6 +21,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BatchedSwarmSearch",
+    "EnvConfig",
     "ROBOTINO2",
     "ROBOTINO3",
     "RewardWeights",

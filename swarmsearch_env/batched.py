@@ -9,15 +9,15 @@ paid once per step, not once per arena. It is what
 :class:`~swarmsearch_env.vector.BatchedVecEnv` trains on.
 
 It is built from a :class:`~swarmsearch_env.env.SwarmSearchEnv` used as the
-template (its scenario, options, spaces and reward weights) and follows its
-rules step for step: the same observations (``env.build_observations``),
-rewards (``env.step_rewards``), termination, dropped-robot semantics
-(``dead_agents="keep"``: zero observation and reward from the step after a
-robot fails), the rule for actions (commands of robots that are not live,
-dropped out or in an arena that has ended, are ignored, not validated; those of
-live robots must be finite real numbers) and episode metrics. What it leaves
-out: real robots, rendering, and per-step fault events in infos (the fault log
-is in the episode metrics).
+template (its scenario, robots and spaces; its options are the template's
+:class:`~swarmsearch_env.config.EnvConfig`) and follows its rules step for step:
+the same observations (``env.build_observations``), rewards (``env.step_rewards``),
+termination, dropped-robot semantics (``dead_agents="keep"``: zero observation and
+reward from the step after a robot fails), the rule for actions (commands of
+robots that are not live, dropped out or in an arena that has ended, are ignored,
+not validated; those of live robots must be finite real numbers) and episode
+metrics. What it leaves out: real robots, rendering, and per-step fault events in
+infos (the fault log is in the episode metrics).
 
 Arena ``a`` of a batch is the same arena as a single env on the same
 scenario, up to rounding: its bodies sit at an offset in the shared Space, so
@@ -34,14 +34,8 @@ from typing import Any
 import numpy as np
 
 from .comms import Comms, nearest_neighbours
-from .env import (
-    SwarmSearchEnv,
-    action_array,
-    build_observations,
-    check_seed,
-    metrics_record,
-    step_rewards,
-)
+from .config import EnvConfig, check_seed
+from .env import SwarmSearchEnv, action_array, build_observations, metrics_record, step_rewards
 from .faults import FaultInjector
 from .fields import DistanceField, Field, make_field
 from .scenario import Scenario, ScenarioError, random_layout
@@ -52,11 +46,15 @@ LayoutSource = Callable[[], Scenario]
 LAYOUT_RETRIES = 10  # new random layouts drawn when one cannot be built
 
 
-def draw_random_layout(rng: np.random.Generator, n_robots: int, max_time: float,
+def draw_random_layout(rng: np.random.Generator, n_robots: int, max_time: float | None = None,
                        field: str = "distance") -> Scenario:
-    """A random layout seeded from ``rng``, with ``max_time`` and the random_layout ``field``;
-    one that cannot be built is skipped for the next draw (up to LAYOUT_RETRIES times), so
-    runs stay repeatable."""
+    """A random layout seeded from ``rng``, with the random_layout ``field``; one that cannot
+    be built is skipped for the next draw (up to LAYOUT_RETRIES times), so runs stay
+    repeatable.
+
+    ``max_time`` (if given) replaces the layout's ``timing.max_time``; the envs do not need
+    it, they take their time limit from their :class:`~.config.EnvConfig`.
+    """
     for attempt in range(LAYOUT_RETRIES + 1):
         try:
             layout = random_layout(int(rng.integers(2**31)), n_robots=n_robots, field=field)
@@ -65,6 +63,8 @@ def draw_random_layout(rng: np.random.Generator, n_robots: int, max_time: float,
             if attempt == LAYOUT_RETRIES:
                 raise ScenarioError(f"no random layout for {n_robots} robots could be "
                                     f"built in {LAYOUT_RETRIES + 1} draws") from None
+    if max_time is None:
+        return layout
     return dataclasses.replace(layout, timing=dataclasses.replace(layout.timing,
                                                                   max_time=max_time))
 
@@ -97,9 +97,10 @@ class BatchedSwarmSearch:
         if template.laser_spec is not None:
             raise ValueError("the laser option is not in the batched env yet: use SwarmSearchEnv "
                              "(or SwarmVecEnv of SwarmSearchEnvs) with laser=True")
-        if layouts is not None and template.randomize_layout:
+        if layouts is not None and template.config.randomize_layout:
             raise ValueError("give layouts or use randomize_layout, not both")
         self.template = template
+        self.config: EnvConfig = template.config
         self.n_arenas = int(n_arenas)
         self.layouts = layouts
         self.names = list(template.possible_agents)
@@ -110,9 +111,10 @@ class BatchedSwarmSearch:
         self.max_time = template.max_time
         self.max_steps = template.max_steps
         self.params = [template.robot_params[a] for a in self.names]
-        self.low = template._low
-        self.high = template._high
-        self.voltages = template.action_type == "voltage"
+        self.low = np.stack([template.action_space(a).low for a in self.names])
+        self.high = np.stack([template.action_space(a).high for a in self.names])
+        self.ir_spec = template.ir_spec
+        self.voltages = self.config.action_type == "voltage"
         self.scenarios = [template.scenario] * self.n_arenas
         self._rng = np.random.default_rng()
         self._arena_rngs = [np.random.default_rng() for _ in range(self.n_arenas)]
@@ -128,24 +130,23 @@ class BatchedSwarmSearch:
         self._arena_rngs = [np.random.default_rng([seed, a]) for a in range(self.n_arenas)]
 
     def _draw_scenario(self, a: int) -> Scenario:
-        t = self.template
         if self.layouts is not None:
             return self.layouts()
-        if not t.randomize_layout:
-            return t.scenario
-        return draw_random_layout(self._arena_rngs[a], self.n_robots, self.max_time,
-                                  t.layout_field)
+        if not self.config.randomize_layout:
+            return self.template.scenario
+        return draw_random_layout(self._arena_rngs[a], self.n_robots,
+                                  field=self.config.layout_field)
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Start every arena afresh (a new pymunk Space); (A, N, obs_size) observations."""
         if check_seed(seed) is not None:
             self.seed(seed)
-        t = self.template
         A, N = self.n_arenas, self.n_robots
         self.scenarios = [self._draw_scenario(a) for a in range(A)]
         self._check_comms()
-        self.world = World(self.scenarios, self.params * A, full_electrical=t.full_electrical)
-        self.ir = IRSensors(t.ir_spec, A * N, mount_radius=self.world.body_radius)
+        self.world = World(self.scenarios, self.params * A,
+                           full_electrical=self.config.full_electrical)
+        self.ir = IRSensors(self.ir_spec, A * N, mount_radius=self.world.body_radius)
         self.geometry = ArenaGeometry.from_geometries([_geometry(s) for s in self.scenarios])
         self.comms = Comms(self.scenarios[0].comms, N, (A,))
         self.faults = [self._make_faults(a) for a in range(A)]
@@ -160,7 +161,7 @@ class BatchedSwarmSearch:
         self.alive = np.ones((A, N), bool)
         self.drift = np.zeros((A, N, 2))
         self.path_length = np.zeros((A, N))
-        self.last_ir = np.full((A, N, 9), t.ir_spec.max_range)
+        self.last_ir = np.full((A, N, 9), self.ir_spec.max_range)
         self.fitness = np.zeros((A, N))
         self.done = np.zeros(A, bool)
         self.time_limit = np.zeros(A, bool)
@@ -215,7 +216,7 @@ class BatchedSwarmSearch:
         self.alive[arenas] = True
         self.drift[arenas] = 0.0
         self.path_length[arenas] = 0.0
-        self.last_ir[arenas] = self.template.ir_spec.max_range
+        self.last_ir[arenas] = self.ir_spec.max_range
         self.done[arenas] = False
         self.time_limit[arenas] = False
         for a in np.flatnonzero(arenas):
@@ -268,7 +269,7 @@ class BatchedSwarmSearch:
     # ------------------------------------------------------------------ sensing
     def _estimated_positions(self) -> np.ndarray:
         xy = self.world.poses[:, :2].reshape(self.n_arenas, self.n_robots, 2) + self.drift
-        noise = self.template.localisation_noise
+        noise = self.config.localisation_noise
         if noise > 0:
             xy = xy + self._rng.normal(0.0, noise, size=xy.shape)
         return xy
@@ -283,26 +284,26 @@ class BatchedSwarmSearch:
             # the field's own noise (noise_std) from the batch's rng, arena after arena
             f = np.stack([field.fitness(xy, self._rng) for field, xy in zip(self.fields, true_xy,
                                                                              strict=True)])
-        noise = self.template.fitness_noise
+        noise = self.config.fitness_noise
         if noise > 0:
             f = f + self._rng.normal(0.0, noise, size=f.shape)
         return f
 
     def read_ir(self) -> np.ndarray:
         """(A, N, 9) IR distances of every robot, faults applied."""
-        t, world = self.template, self.world
-        rng = self._rng if t.ir_spec.noise_std_volts > 0 else None
+        world, spec = self.world, self.ir_spec
+        rng = self._rng if spec.noise_std_volts > 0 else None
         ir = self.ir.read_arenas(world.poses, world.arena_first, self.geometry,
                                  world.body_radius, rng)
         ir = ir.reshape(self.n_arenas, self.n_robots, -1)
         if self.ir_faults:
-            ir = np.stack([f.corrupt_ir(x, self._rng, t.ir_spec.max_range, t.ir_spec.min_range)
+            ir = np.stack([f.corrupt_ir(x, self._rng, spec.max_range, spec.min_range)
                            for f, x in zip(self.faults, ir, strict=True)])
         return ir
 
     def _observations(self, estimate: np.ndarray, fresh: np.ndarray | None = None) -> np.ndarray:
         """(A, N, obs_size) float32; ``fresh`` (A,) marks the arenas whose last_ir is replaced."""
-        t, world = self.template, self.world
+        world, k = self.world, self.config.k_neighbours
         A, N = self.n_arenas, self.n_robots
         ir = self.read_ir()
         if fresh is None:
@@ -311,9 +312,9 @@ class BatchedSwarmSearch:
             self.last_ir = np.where(fresh[:, None, None], ir, self.last_ir)
         velocities = world.velocities.reshape(A, N, 3)
         neighbours = None
-        if t.k_neighbours:
+        if k:
             linked = self.linked
-            nb = nearest_neighbours(estimate, velocities[..., :2], linked, t.k_neighbours,
+            nb = nearest_neighbours(estimate, velocities[..., :2], linked, k,
                                     self.scenarios[0].comms.comm_range)
             neighbours = np.where(linked[..., None, None], nb, 0.0)
         return build_observations(self.layout, estimate, world.poses.reshape(A, N, 3),
@@ -359,7 +360,7 @@ class BatchedSwarmSearch:
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         commands = self.clip_commands(commands)
-        world, t, A, N = self.world, self.template, self.n_arenas, self.n_robots
+        world, A, N = self.world, self.n_arenas, self.n_robots
         held = self.done.copy()  # ended arenas wait for reset_arenas, as they ended
         live = ~held
         if self.has_faults:
@@ -395,8 +396,8 @@ class BatchedSwarmSearch:
         collisions = (world.contacts.static_events + world.contacts.robot_events
                       - contacts_before).reshape(A, N)
         energy = (world.drive_state.energy - energy_before).reshape(A, N)
-        reward = step_rewards(t.reward_weights, previous_fitness, self.fitness, collisions,
-                              energy, newly_found[:, None])
+        reward = step_rewards(self.config.reward_weights, previous_fitness, self.fitness,
+                              collisions, energy, newly_found[:, None])
         obs = self._observations(estimate)
         self.time_limit |= live & (self.steps >= self.max_steps) & ~self.found
         dying = stopped & self.alive
@@ -433,14 +434,16 @@ class BatchedSwarmSearch:
             messages_sent=int(self.comms.sent[a]), messages_lost=int(self.comms.lost[a]))
 
 
-def batched_env(scenario: str | Scenario = "paper-arena", n_arenas: int = 64,
-                **options: Any) -> BatchedSwarmSearch:
-    """``n_arenas`` arenas of ``parallel_env(scenario, **options)`` as one batched env.
+def batched_env(scenario: str | Scenario = "paper-arena", n_arenas: int = 64, *,
+                config: EnvConfig | None = None, **options: Any) -> BatchedSwarmSearch:
+    """``n_arenas`` arenas of ``parallel_env(scenario, config=config, **options)`` as one
+    batched env.
 
-    ``dead_agents`` is "keep" (a failed robot's slot stays, zeroed); the other
-    options are those of :class:`~swarmsearch_env.env.SwarmSearchEnv`.
+    ``dead_agents`` is "keep" (a failed robot's slot stays, zeroed): the config's is
+    replaced, and a ``dead_agents`` keyword other than "keep" raises. The other options are
+    the fields of :class:`~swarmsearch_env.config.EnvConfig`.
     """
     if options.get("dead_agents", "keep") != "keep":
         raise ValueError("the batched env keeps the slots of failed robots: dead_agents='keep'")
-    return BatchedSwarmSearch(SwarmSearchEnv(scenario, **{**options, "dead_agents": "keep"}),
-                              n_arenas)
+    config = EnvConfig.build(config, **{**options, "dead_agents": "keep"})
+    return BatchedSwarmSearch(SwarmSearchEnv(scenario, config=config), n_arenas)

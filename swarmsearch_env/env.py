@@ -28,10 +28,15 @@ robots that are not live (terminated agents, and with ``dead_agents="keep"`` the
 slots of dropped-out robots) are ignored, not validated. The batched env and the
 VecEnvs follow the same rule (the VecEnvs name the slot).
 
-Options are checked when the env is built (``ValueError`` naming the option):
-``max_time`` finite and > 0, at least one control step once rounded to whole
-steps; ``ir_noise_volts``, ``localisation_noise`` and ``fitness_noise`` finite and
->= 0; ``laser`` True or False. ``reset`` takes ``seed`` None or an integer >= 0 (else
+Options are one :class:`~swarmsearch_env.config.EnvConfig` (``config=``), or its fields as
+keywords (``parallel_env("paper-arena", max_time=60)``; keywords replace the config's
+fields); every field is checked when the config is built (``ValueError`` naming it), e.g.
+``max_time`` finite and > 0, ``ir_noise_volts``, ``localisation_noise`` and
+``fitness_noise`` finite and >= 0, ``laser`` True or False; the env adds what depends on the
+scenario: ``max_time`` at least one control step once rounded to whole steps, and
+``layout_field`` only with random layouts. ``max_time`` None is the scenario's
+``timing.max_time``; the env's time limit is ``env.max_time`` (the scenario is not patched).
+``reset`` takes ``seed`` None or an integer >= 0 (else
 ``ValueError``), and ``options`` None or a dict (else ``ValueError``); it understands no
 option keys yet (the options are the constructor's) and warns naming any it is given (a
 warning, not an error: PettingZoo's API tests pass ``{"options": 1}`` and expect it taken).
@@ -120,12 +125,10 @@ rule), or stays as a zero-observation slot whose actions are ignored
 from __future__ import annotations
 
 import dataclasses
-import math
 import numbers
 import time
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
@@ -135,10 +138,11 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from .comms import Comms, nearest_neighbours
+from .config import EnvConfig, RewardWeights, check_choice, check_seed
 from .faults import FaultInjector
 from .fields import make_field
 from .robotino import RobotinoParams, make_params
-from .scenario import LAYOUT_FIELDS, Scenario, get_scenario, random_layout
+from .scenario import Scenario, get_scenario, random_layout
 from .sensors import ArenaGeometry, IRSensors, IRSpec, LaserScanner, LaserSpec, StaticGeometry
 from .world import World
 
@@ -147,17 +151,6 @@ _EMULATOR_SEED_STREAM = 0x454D55  # tells the emulators' seed stream from the en
 # lockstep: request timeout of the proxies (s); a slow reply changes nothing there but
 # wall time, while a timed-out one would change the run, so wait longer than in real time
 LOCKSTEP_TIMEOUT = 2.0
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the reward terms; defaults make finding the target dominate."""
-
-    improvement: float = 1.0  # per metre (fitness unit) of own fitness decrease
-    found: float = 10.0  # to every robot, once, when the target is found
-    time: float = 0.01  # per control step
-    collision: float = 0.1  # per contact begun with a wall, obstacle or robot
-    energy: float = 0.001  # per joule drawn from the battery
 
 
 def observation_layout(k_neighbours: int = 4, laser_beams: int = 0) -> dict[str, slice]:
@@ -265,30 +258,6 @@ def metrics_record(
 RESET_OPTIONS: tuple[str, ...] = ()  # the keys reset(options=...) understands (none yet)
 
 
-def check_seed(seed: Any, name: str = "seed") -> int | None:
-    """``seed`` as an int (None passes): an integer >= 0, numpy integers included."""
-    if seed is None:
-        return None
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-        if seed >= 0:
-            return int(seed)
-    raise ValueError(f"{name} must be None or an integer >= 0, got {seed!r}")
-
-
-def check_option(name: str, value: Any, *, positive: bool = False) -> float:
-    """A finite number >= 0 (> 0 if ``positive``) as a float; ValueError naming the option."""
-    bound = "> 0" if positive else ">= 0"
-    x = math.nan
-    if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
-        try:
-            x = float(value)
-        except OverflowError:
-            pass
-    if not (math.isfinite(x) and (x > 0 if positive else x >= 0)):
-        raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
-    return x
-
-
 def _short(value: Any, limit: int = 80) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[:limit - 3] + "..."
@@ -353,70 +322,42 @@ class SwarmSearchEnv(ParallelEnv):
         self,
         scenario: str | Scenario = "paper-arena",
         *,
-        n_robots: int | None = None,
-        layout_seed: int = 0,
-        randomize_layout: bool = False,
-        layout_field: str = "distance",
-        action_type: str = "velocity",
-        k_neighbours: int = 4,
-        reward_weights: RewardWeights = RewardWeights(),
-        max_time: float | None = None,
-        ir_noise_volts: float = 0.0,
-        localisation_noise: float = 0.0,
-        fitness_noise: float = 0.0,
-        full_electrical: bool = False,
-        dead_agents: str = "remove",
+        config: EnvConfig | None = None,
         render_mode: str | None = None,
         render_size: int = 480,
         real_robots: Mapping[str, str] | None = None,
         proxy_mode: str = "real-time",
         proxy_options: Mapping[str, Any] | None = None,
-        laser: bool = False,
+        **options: Any,
     ) -> None:
-        if action_type not in ("velocity", "voltage"):
-            raise ValueError(f"action_type must be 'velocity' or 'voltage', got {action_type!r}")
-        if dead_agents not in ("remove", "keep"):
-            raise ValueError(f"dead_agents must be 'remove' or 'keep', got {dead_agents!r}")
+        """``scenario`` with ``config`` (an :class:`~.config.EnvConfig`), whose fields
+        ``options`` (``max_time=60``, ``dead_agents="keep"``, ...) may give or replace;
+        the other arguments are the real-robot and rendering plumbing."""
+        config = EnvConfig.build(config, **options)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
-        if k_neighbours < 0:
-            raise ValueError(f"k_neighbours must be >= 0, got {k_neighbours}")
-        if proxy_mode not in ("real-time", "lockstep"):
-            raise ValueError(f"proxy_mode must be 'real-time' or 'lockstep', got {proxy_mode!r}")
-        if layout_field not in LAYOUT_FIELDS:
-            raise ValueError(f"layout_field must be one of {', '.join(LAYOUT_FIELDS)}, "
-                             f"got {layout_field!r}")
-        if layout_field != "distance" and not (scenario == "random" or randomize_layout):
+        check_choice("proxy_mode", proxy_mode, ("real-time", "lockstep"))
+        if config.layout_field != "distance" and not (scenario == "random"
+                                                      or config.randomize_layout):
             raise ValueError("layout_field is the field of random layouts: use it with "
                              "scenario='random' or randomize_layout=True")
-        self._scenario_arg = scenario
-        self._n_robots_arg = n_robots
-        self.layout_seed = layout_seed
-        self.randomize_layout = randomize_layout
-        self.layout_field = layout_field
-        ir_noise_volts = check_option("ir_noise_volts", ir_noise_volts)
-        localisation_noise = check_option("localisation_noise", localisation_noise)
-        fitness_noise = check_option("fitness_noise", fitness_noise)
-        if max_time is not None:
-            max_time = check_option("max_time", max_time, positive=True)
-        if not isinstance(laser, (bool, np.bool_)):
-            raise ValueError(f"laser must be True or False, got {laser!r}")
-        self.scenario = _resolve_scenario(scenario, n_robots, layout_seed, layout_field)
+        self.config = config
+        self.layout_seed = config.layout_seed
+        self.randomize_layout = config.randomize_layout
+        self.layout_field = config.layout_field
+        self.scenario = _resolve_scenario(scenario, config.n_robots, config.layout_seed,
+                                          config.layout_field)
         if real_robots:
             self.scenario = _make_real(self.scenario, real_robots)
-        if max_time is not None:
-            self.scenario = dataclasses.replace(
-                self.scenario, timing=dataclasses.replace(self.scenario.timing, max_time=max_time)
-            )
-        self.action_type = action_type
-        self.k_neighbours = int(k_neighbours)
-        self.reward_weights = reward_weights
-        self.ir_spec = IRSpec(noise_std_volts=ir_noise_volts)
-        self.localisation_noise = float(localisation_noise)
-        self.fitness_noise = float(fitness_noise)
-        self.full_electrical = full_electrical
-        self.dead_agents = dead_agents
+        self.action_type = config.action_type
+        self.k_neighbours = config.k_neighbours
+        self.reward_weights = config.reward_weights
+        self.ir_spec = IRSpec(noise_std_volts=config.ir_noise_volts)
+        self.localisation_noise = config.localisation_noise
+        self.fitness_noise = config.fitness_noise
+        self.full_electrical = config.full_electrical
+        self.dead_agents = config.dead_agents
         self.render_mode = render_mode
         self.render_size = int(render_size)
 
@@ -428,13 +369,15 @@ class SwarmSearchEnv(ParallelEnv):
         }
         # the laser chosen now stays for every episode (randomize_layout draws layouts without)
         self.laser_spec: LaserSpec | None = None
-        if laser:
+        if config.laser:
             self.laser_spec = self.scenario.laser if self.scenario.laser else LaserSpec()
         beams = self.laser_spec.n_beams if self.laser_spec is not None else 0
         self.layout = observation_layout(self.k_neighbours, beams)
         self.obs_size = 25 + 5 * self.k_neighbours + beams
         self.control_dt = self.scenario.timing.control_dt
-        self.max_time = self.scenario.timing.max_time
+        # the time limit: the config's, else the scenario's (the scenario is not patched)
+        self.max_time = (self.scenario.timing.max_time if config.max_time is None
+                         else config.max_time)
         self.max_steps = int(round(self.max_time / self.control_dt))
         if self.max_steps < 1:
             raise ValueError(f"max_time must be at least one control step "
@@ -516,9 +459,6 @@ class SwarmSearchEnv(ParallelEnv):
             layout_seed = int(self._rng.integers(2**31))
             self.scenario = random_layout(layout_seed, n_robots=self.n_robots,
                                           field=self.layout_field)
-            self.scenario = dataclasses.replace(
-                self.scenario, timing=dataclasses.replace(self.scenario.timing,
-                                                          max_time=self.max_time))
         s = self.scenario
         params = [self.robot_params[a] for a in self.possible_agents]
         # a fresh Space each episode: pymunk's contact caches would survive a state restore

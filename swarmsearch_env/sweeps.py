@@ -18,7 +18,7 @@ and failure fraction, and the seeds to run in every cell::
     fault_params: {actuator: {wheel: 1, factor: 0.0}}   # per fault kind
     policy_params: {mechanical-pso: {max_speed: 0.5}}   # per policy
     faults: []                       # extra faults in every episode, as in a scenario file
-    env_options: {}                  # other SwarmSearchEnv options (k_neighbours, ...)
+    env_options: {}                  # other EnvConfig options (k_neighbours, ...)
     out: results/dropout.jsonl
 
 In each cell the fault is ``FaultSpec(kind, params={fraction, window,
@@ -82,6 +82,7 @@ from typing import Any
 
 import numpy as np
 
+from .config import EnvConfig, split_options
 from .faults import KINDS as FAULT_KINDS
 from .scenario import (
     Scenario,
@@ -154,6 +155,17 @@ class SweepSpec:
                 }
                 out.append({"key": task_key(params), "sweep": self.name, "params": params})
         return out
+
+    def env_config(self) -> EnvConfig:
+        """The episodes' :class:`~swarmsearch_env.config.EnvConfig`: ``max_time`` and the
+        ``env_options`` that are its fields (checked, naming the field)."""
+        return task_env_config({"max_time": self.max_time, "env_options": self.env_options})
+
+
+def task_env_config(params: Mapping[str, Any]) -> EnvConfig:
+    """The EnvConfig of one episode's parameters (its ``max_time`` and ``env_options``)."""
+    fields, _ = split_options(params["env_options"])
+    return EnvConfig.build(max_time=params["max_time"], **fields)
 
 
 def task_key(params: Mapping[str, Any]) -> str:
@@ -331,12 +343,18 @@ def check_spec(spec: SweepSpec, source: str = "<spec>") -> None:
 
     if not spec.cells() or not spec.seeds:
         raise SweepSpecError(f"{source}: empty grid or no seeds: the sweep would run nothing")
-    known_options = set(inspect.signature(SwarmSearchEnv.__init__).parameters)
+    plumbing = set(inspect.signature(SwarmSearchEnv.__init__).parameters) - {"config",
+                                                                             "options"}
+    known_options = set(EnvConfig.field_names()) | plumbing
     for key in spec.env_options:
         if key in _RESERVED_ENV_OPTIONS or key not in known_options:
             allowed = sorted(known_options - set(_RESERVED_ENV_OPTIONS))
             raise SweepSpecError(f"{source}: env_options.{key}: not allowed here; allowed: "
                                  f"{', '.join(allowed)} (the grid sets scenario and n_robots)")
+    try:
+        spec.env_config()
+    except (ValueError, TypeError) as exc:
+        raise SweepSpecError(f"{source}: env_options: {exc}") from exc
     probe = spec.tasks()[: len(spec.cells())]  # first seed of every cell
     for task in probe:
         params = task["params"]
@@ -345,6 +363,10 @@ def check_spec(spec: SweepSpec, source: str = "<spec>") -> None:
         try:
             scenario = task_scenario(params)
             check_fault_specs(scenario.faults, [r.name for r in scenario.robots])
+            max_time, dt = params["max_time"], scenario.timing.control_dt
+            if max_time is not None and round(max_time / dt) < 1:
+                raise ValueError(f"max_time: {max_time!r} is shorter than one control step "
+                                 f"({dt:g} s)")
         except (ValueError, FileNotFoundError) as exc:
             raise SweepSpecError(f"{where}: {exc}") from exc
     for name in spec.policies:
@@ -378,7 +400,8 @@ def _import_factory(name: str) -> Callable[..., Any]:
 
 # ------------------------------------------------------------------------------ one episode
 def task_scenario(params: Mapping[str, Any], scenario_yaml: str | None = None) -> Scenario:
-    """The scenario of one episode: layout, max_time and faults of its cell applied.
+    """The scenario of one episode: layout and faults of its cell applied (its max_time is
+    the episode's :func:`task_env_config`'s, not written into the scenario).
 
     ``scenario_yaml`` is the text of the cell's scenario file, read by the driver, for
     a worker on a machine that does not have the file.
@@ -394,8 +417,6 @@ def task_scenario(params: Mapping[str, Any], scenario_yaml: str | None = None) -
     elif n is not None and n != len(base.robots):
         base = base.with_robots(n, 0)
     data = scenario_to_dict(base)
-    if params["max_time"] is not None:
-        data["timing"]["max_time"] = params["max_time"]
     faults = list(data.get("faults") or []) + [dict(f) for f in params["faults"]]
     if params["fault_fraction"] > 0:
         fault_params = {"fraction": params["fault_fraction"], **params["fault_params"]}
@@ -445,7 +466,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
                            **code_version()}
     try:
         scenario = task_scenario(params, task.get("scenario_yaml"))
-        env = parallel_env(scenario, **params["env_options"])
+        _, plumbing = split_options(params["env_options"])
+        env = parallel_env(scenario, config=task_env_config(params), **plumbing)
         policy = make_task_policy(params["policy"], env, params["policy_params"])
         result = run_episode(env, policy, int(params["seed"]))
         env.close()
@@ -1121,6 +1143,7 @@ __all__ = [
     "run_task",
     "summarize",
     "sweep_spec_from_dict",
+    "task_env_config",
     "task_key",
     "task_scenario",
     "write_report",

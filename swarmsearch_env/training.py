@@ -50,7 +50,8 @@ try:
 except ImportError as exc:
     raise missing_extra("swarmsearch train (swarmsearch_env.training)", exc) from exc
 
-from .env import RewardWeights, SwarmSearchEnv
+from .config import EnvConfig, RewardWeights
+from .env import SwarmSearchEnv
 from .experiments import run_episode
 from .scenario import LAYOUT_FIELDS
 from .vector import BatchedVecEnv, SwarmVecEnv, make_vec_env
@@ -99,15 +100,24 @@ class TrainConfig:
     # model then acts as ShieldedPolicy (load_sb3_policy(..., shielded=True))
     shield: bool = False
 
+    def __post_init__(self) -> None:
+        self.env_config()  # the env options are checked now, naming the field
+
+    def env_config(self) -> EnvConfig:
+        """The training arenas' :class:`~swarmsearch_env.config.EnvConfig` ("random": a new
+        layout every reset, of ``layout_field``; failed robots keep their slots)."""
+        return EnvConfig(n_robots=self.n_robots, max_time=self.max_time,
+                         randomize_layout=self.scenario == "random",
+                         layout_field=self.layout_field, reward_weights=self.reward_weights,
+                         dead_agents="keep")
+
 
 def make_training_env(config: TrainConfig) -> Any:
     """The training VecEnv of ``config`` (seeded; "random" draws a layout every reset)."""
-    randomize = config.scenario == "random"
+    env_config = config.env_config()
     venv: BatchedVecEnv | SwarmVecEnv = make_vec_env(
-        config.scenario, config.arenas, seed=config.seed, n_robots=config.n_robots,
-        max_time=config.max_time, randomize_layout=randomize,
-        reward_weights=config.reward_weights, layout_pool=config.layout_pool if randomize else 0,
-        layout_field=config.layout_field)
+        config.scenario, config.arenas, seed=config.seed, config=env_config,
+        layout_pool=config.layout_pool if env_config.randomize_layout else 0)
     if not config.shield:
         return venv
     from .policies.sb3 import shielded_vec_env
@@ -121,9 +131,11 @@ def make_eval_env(scenario: str, index: int, n_robots: int, max_time: float,
     """Evaluation arena number ``index`` of ``scenario`` ("random": held-out layout seeds,
     with the random-layout field ``layout_field``)."""
     if scenario == "random":
-        return SwarmSearchEnv("random", n_robots=n_robots, layout_seed=EVAL_SEED_BASE + index,
-                              max_time=max_time, layout_field=layout_field)
-    return SwarmSearchEnv(scenario, n_robots=n_robots, max_time=max_time)
+        config = EnvConfig(n_robots=n_robots, max_time=max_time,
+                           layout_seed=EVAL_SEED_BASE + index, layout_field=layout_field)
+    else:
+        config = EnvConfig(n_robots=n_robots, max_time=max_time)
+    return SwarmSearchEnv(scenario, config=config)
 
 
 def evaluate(policy: Any, scenario: str, episodes: int, n_robots: int = 8,

@@ -57,6 +57,7 @@ except ImportError as exc:
                         "env swarmsearch/SingleRobotSearch-v0)", exc) from exc
 
 from .batched import LAYOUT_RETRIES, BatchedSwarmSearch, draw_random_layout
+from .config import EnvConfig, split_options
 from .env import SwarmSearchEnv, action_array
 from .scenario import Scenario, ScenarioError
 
@@ -103,8 +104,10 @@ class LayoutPool:
     replaces it by a new one, so the layouts seen keep changing at a fraction of the cost.
     """
 
-    def __init__(self, size: int, n_robots: int, max_time: float, *, seed: int | None = None,
-                 refresh: float = 0.1, field: str = "distance") -> None:
+    def __init__(self, size: int, n_robots: int, max_time: float | None = None, *,
+                 seed: int | None = None, refresh: float = 0.1, field: str = "distance") -> None:
+        """``max_time`` (if given) is written into the layouts' timing; the envs that play
+        them do not need it (their time limit is their config's)."""
         if size < 1 or not 0.0 <= refresh <= 1.0:
             raise ValueError(f"need size >= 1 and 0 <= refresh <= 1, got {size}, {refresh}")
         self.n_robots = n_robots
@@ -427,12 +430,16 @@ def make_vec_env(
     normalize_actions: bool = True,
     layout_pool: int = 0,
     batched: bool | None = None,
+    config: EnvConfig | None = None,
     **env_options: Any,
 ) -> SwarmVecEnv | BatchedVecEnv:
     """A VecEnv of ``n_arenas`` arenas of the env, every robot a slot.
 
-    ``env_options`` go to :func:`~swarmsearch_env.parallel_env`; ``dead_agents`` is
-    "keep" unless given. With ``randomize_layout=True`` and ``layout_pool=K > 0``,
+    The arenas' options are ``config`` (an :class:`~swarmsearch_env.config.EnvConfig`)
+    with the ``env_options`` that are its fields replacing its own; the other
+    ``env_options`` (rendering, real robots) go to
+    :class:`~swarmsearch_env.env.SwarmSearchEnv`. ``dead_agents`` is "keep" unless the
+    options or the config give it. With ``randomize_layout=True`` and ``layout_pool=K > 0``,
     layouts come from a :class:`LayoutPool` of K (seeded with ``seed``, with the
     ``layout_field`` option's field) instead of being built every reset. ``batched``
     (default: whenever it can) gives a
@@ -446,25 +453,27 @@ def make_vec_env(
     scenarios = [scenario] if isinstance(scenario, str | Scenario) else list(scenario)
     if not scenarios:
         raise ValueError("no scenario given")
-    options = {"dead_agents": "keep", **env_options}
-    pool = None
-    layout_field = options.get("layout_field", "distance")
-    if layout_pool > 0 and options.get("randomize_layout"):
-        options["randomize_layout"] = False  # the pool draws the layouts (and their field)
-        options.pop("layout_field", None)
-    first = SwarmSearchEnv(scenarios[0], **options)
-    can_batch = (len(scenarios) == 1 and options["dead_agents"] == "keep"
-                 and not first.real_indices and options.get("render_mode") is None)
+    fields, plumbing = split_options(env_options)
+    if config is None:
+        fields = {"dead_agents": "keep", **fields}
+    cfg = EnvConfig.build(config, **fields)
+    pool_field = cfg.layout_field if layout_pool > 0 and cfg.randomize_layout else None
+    if pool_field is not None:
+        # the pool draws the layouts (and their field); the envs play what it serves
+        cfg = cfg.replace(randomize_layout=False, layout_field="distance")
+    first = SwarmSearchEnv(scenarios[0], config=cfg, **plumbing)
+    can_batch = (len(scenarios) == 1 and cfg.dead_agents == "keep"
+                 and not first.real_indices and plumbing.get("render_mode") is None)
     if batched and not can_batch:
         raise ValueError("batched=True needs one scenario, dead_agents='keep', no real robots "
                          "and no render_mode")
     use_batch = can_batch if batched is None else batched
     n_envs = 1 if use_batch else n_arenas
-    envs = [first] + [SwarmSearchEnv(scenarios[j % len(scenarios)], **options)
+    envs = [first] + [SwarmSearchEnv(scenarios[j % len(scenarios)], config=cfg, **plumbing)
                       for j in range(1, n_envs)]
-    if layout_pool > 0 and env_options.get("randomize_layout"):
-        pool = LayoutPool(layout_pool, envs[0].n_robots, envs[0].max_time, seed=seed,
-                          field=layout_field)
+    pool = None
+    if pool_field is not None:
+        pool = LayoutPool(layout_pool, first.n_robots, seed=seed, field=pool_field)
     venv: SwarmVecEnv | BatchedVecEnv
     if use_batch:
         venv = BatchedVecEnv(envs[0], n_arenas, normalize_actions=normalize_actions,

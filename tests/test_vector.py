@@ -145,7 +145,7 @@ def test_layout_pool_serves_and_renews_random_layouts() -> None:
     for _ in range(3):
         venv.step(zero_actions(venv))  # auto-reset on new layouts
     assert {e.scenario.name for e in venv.envs}.isdisjoint(names)
-    assert all(e.scenario.timing.max_time == 0.3 for e in venv.envs)
+    assert all(e.max_time == 0.3 and e.max_steps == 3 for e in venv.envs)  # the config's limit
     same = LayoutPool(3, 2, 0.3, seed=0)
     assert [s.name for s in same.layouts] == [s.name for s in LayoutPool(3, 2, 0.3, seed=0).layouts]
 
