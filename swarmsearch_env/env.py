@@ -41,8 +41,9 @@ scenario: ``max_time`` at least one control step once rounded to whole steps, an
 option keys yet (the options are the constructor's) and warns naming any it is given (a
 warning, not an error: PettingZoo's API tests pass ``{"options": 1}`` and expect it taken).
 
-Observation layout (``observation_layout(k)`` names each slice; positions and
-velocities in the arena frame, metres, m/s, rad/s; fitness is minimised, for
+Observation layout (the table :data:`~swarmsearch_env.observation.OBSERVATION_FIELDS`, of
+which this is a copy that a test keeps equal; ``observation_layout(k)`` names each slice;
+positions and velocities in the arena frame, metres, m/s, rad/s; fitness is minimised, for
 the paper's distance field it is the distance to the target in metres):
 
 | slice | name | meaning |
@@ -141,6 +142,7 @@ from .comms import Comms, nearest_neighbours
 from .config import EnvConfig, RewardWeights, check_choice, check_seed
 from .faults import FaultInjector
 from .fields import make_field
+from .observation import layout_size, observation_bounds, observation_layout, observation_size
 from .robotino import RobotinoParams, make_params
 from .scenario import Scenario, get_scenario, random_layout
 from .sensors import ArenaGeometry, IRSensors, IRSpec, LaserScanner, LaserSpec, StaticGeometry
@@ -151,28 +153,6 @@ _EMULATOR_SEED_STREAM = 0x454D55  # tells the emulators' seed stream from the en
 # lockstep: request timeout of the proxies (s); a slow reply changes nothing there but
 # wall time, while a timed-out one would change the run, so wait longer than in real time
 LOCKSTEP_TIMEOUT = 2.0
-
-
-def observation_layout(k_neighbours: int = 4, laser_beams: int = 0) -> dict[str, slice]:
-    """Names of the slices of one robot's observation vector (``laser`` only with beams)."""
-    k = int(k_neighbours)
-    layout = {
-        "position": slice(0, 2),
-        "heading": slice(2, 4),
-        "velocity": slice(4, 7),
-        "ir": slice(7, 16),
-        "bumper": slice(16, 17),
-        "fitness": slice(17, 18),
-        "self_best": slice(18, 20),
-        "self_best_value": slice(20, 21),
-        "swarm_best": slice(21, 23),
-        "swarm_best_value": slice(23, 24),
-        "neighbours": slice(24, 24 + 5 * k),
-        "time_remaining": slice(24 + 5 * k, 25 + 5 * k),
-    }
-    if laser_beams:
-        layout["laser"] = slice(25 + 5 * k, 25 + 5 * k + int(laser_beams))
-    return layout
 
 
 def build_observations(
@@ -195,26 +175,29 @@ def build_observations(
     ``laser`` (..., N, B) the scans when the layout has a ``laser`` slice. The single env and
     the batched env both build their observations here.
     """
-    size = max(s.stop for s in layout.values())
-    obs = np.zeros(estimate.shape[:-1] + (size,))
     phi = poses[..., 2]
-    obs[..., layout["position"]] = estimate
-    obs[..., 2] = np.cos(phi)
-    obs[..., 3] = np.sin(phi)
-    obs[..., layout["velocity"]] = velocities
-    obs[..., layout["ir"]] = ir
-    obs[..., 16] = bumper
-    obs[..., 17] = fitness
-    obs[..., layout["self_best"]] = comms.self_best_position - estimate
-    obs[..., 20] = comms.self_best_value
-    obs[..., layout["swarm_best"]] = comms.known_best_position - estimate
-    obs[..., 23] = comms.known_best_value
-    if neighbours is not None:
-        obs[..., layout["neighbours"]] = neighbours.reshape(neighbours.shape[:-2] + (-1,))
+    n = estimate.shape[:-1]  # (..., N)
     remaining = np.maximum(0.0, 1.0 - np.asarray(elapsed, dtype=float))[..., None]
-    obs[..., layout["time_remaining"]] = remaining[..., None]
-    if laser is not None:
-        obs[..., layout["laser"]] = laser
+    values = {
+        "position": estimate,
+        "heading": np.stack([np.cos(phi), np.sin(phi)], axis=-1),
+        "velocity": velocities,
+        "ir": ir,
+        "bumper": bumper[..., None],
+        "fitness": fitness[..., None],
+        "self_best": comms.self_best_position - estimate,
+        "self_best_value": comms.self_best_value[..., None],
+        "swarm_best": comms.known_best_position - estimate,
+        "swarm_best_value": comms.known_best_value[..., None],
+        "neighbours": (None if neighbours is None
+                       else neighbours.reshape(neighbours.shape[:-2] + (-1,))),
+        "time_remaining": remaining[..., None],
+        "laser": laser,
+    }
+    obs = np.zeros(n + (layout_size(layout),))
+    for name, where in layout.items():  # every field of the table, by name
+        if values[name] is not None:
+            obs[..., where] = values[name]
     return obs.astype(np.float32)
 
 
@@ -373,7 +356,7 @@ class SwarmSearchEnv(ParallelEnv):
             self.laser_spec = self.scenario.laser if self.scenario.laser else LaserSpec()
         beams = self.laser_spec.n_beams if self.laser_spec is not None else 0
         self.layout = observation_layout(self.k_neighbours, beams)
-        self.obs_size = 25 + 5 * self.k_neighbours + beams
+        self.obs_size = observation_size(self.k_neighbours, beams)
         self.control_dt = self.scenario.timing.control_dt
         # the time limit: the config's, else the scenario's (the scenario is not patched)
         self.max_time = (self.scenario.timing.max_time if config.max_time is None
@@ -415,21 +398,11 @@ class SwarmSearchEnv(ParallelEnv):
 
     def _make_observation_space(self) -> gymnasium.spaces.Box:
         xmin, xmax, ymin, ymax = self.scenario.arena.bounds()
-        span = max(xmax - xmin, ymax - ymin)
-        low = np.full(self.obs_size, -np.inf, dtype=np.float32)
-        high = np.full(self.obs_size, np.inf, dtype=np.float32)
-        L = self.layout
-        low[L["heading"]], high[L["heading"]] = -1.0, 1.0
-        low[L["ir"]], high[L["ir"]] = 0.0, self.ir_spec.max_range
-        low[L["bumper"]], high[L["bumper"]] = 0.0, 1.0
-        low[L["time_remaining"]], high[L["time_remaining"]] = 0.0, 1.0
-        if self.laser_spec is not None:
-            low[L["laser"]], high[L["laser"]] = 0.0, self.laser_spec.max_range
-        nb = np.arange(L["neighbours"].start, L["neighbours"].stop)
-        valid = nb[4::5]
-        rel = np.setdiff1d(nb[(np.arange(nb.size) % 5) < 2], [])
-        low[valid], high[valid] = 0.0, 1.0
-        low[rel], high[rel] = -2 * span, 2 * span
+        beams = self.laser_spec.n_beams if self.laser_spec is not None else 0
+        laser_range = self.laser_spec.max_range if self.laser_spec is not None else np.inf
+        low, high = observation_bounds(self.k_neighbours, beams, ir_range=self.ir_spec.max_range,
+                                       laser_range=laser_range,
+                                       span=max(xmax - xmin, ymax - ymin))
         return gymnasium.spaces.Box(low, high, dtype=np.float32)
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:

@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..observation import layout_size
 from .avoidance import AvoidanceConfig, ObstacleAvoidance
 from .position_control import (
     heading_rate,
@@ -57,8 +58,11 @@ class Policy(ABC):
 class ObservationBatch:
     """The observations of the robots present this step, unpacked into (N, ...) arrays.
 
-    Positions of the bests are made absolute (arena frame) from the relative
-    values in the observation, using the robot's own position estimate.
+    Each array field is the observation field of the same name
+    (:data:`~swarmsearch_env.observation.OBSERVATION_FIELDS`), unpacked: the heading as
+    the angle phi, the velocity without omega, the bests made absolute (arena frame)
+    from the relative values in the observation with the robot's own position estimate,
+    the neighbours as (k, 5) records.
     """
 
     agents: list[str]
@@ -77,27 +81,37 @@ class ObservationBatch:
     @classmethod
     def from_dict(cls, observations: Mapping[str, np.ndarray], layout: Mapping[str, slice],
                   agent_index: Mapping[str, int]) -> ObservationBatch:
+        """The batch of a dict agent -> observation (the agents present, in its order)."""
         agents = list(observations)
-        width = layout["time_remaining"].stop
         if agents:
             obs = np.stack([np.asarray(observations[a], dtype=float) for a in agents])
         else:
-            obs = np.zeros((0, width))
-        position = obs[:, layout["position"]]
-        heading = obs[:, layout["heading"]]
+            obs = np.zeros((0, layout_size(layout)))
+        return cls.from_array(obs, layout, np.array([agent_index[a] for a in agents],
+                                                    dtype=int), agents)
+
+    @classmethod
+    def from_array(cls, obs: np.ndarray, layout: Mapping[str, slice], index: np.ndarray,
+                   agents: list[str] | None = None) -> ObservationBatch:
+        """The batch of (N, obs_size) observations of the robots in rows ``index``
+        (``agents``: their names, if the caller has them)."""
+        fields = {name: obs[:, where] for name, where in layout.items()}
+        position = fields["position"]
+        heading = fields["heading"]
+        index = np.asarray(index, dtype=int)
         return cls(
-            agents=agents,
-            index=np.array([agent_index[a] for a in agents], dtype=int),
+            agents=list(agents or []),
+            index=index,
             position=position,
             heading=np.arctan2(heading[:, 1], heading[:, 0]),
-            velocity=obs[:, layout["velocity"]][:, :2],
-            ir=obs[:, layout["ir"]],
-            fitness=obs[:, layout["fitness"]][:, 0],
-            self_best=position + obs[:, layout["self_best"]],
-            self_best_value=obs[:, layout["self_best_value"]][:, 0],
-            swarm_best=position + obs[:, layout["swarm_best"]],
-            swarm_best_value=obs[:, layout["swarm_best_value"]][:, 0],
-            neighbours=obs[:, layout["neighbours"]].reshape(len(agents), -1, 5),
+            velocity=fields["velocity"][:, :2],
+            ir=fields["ir"],
+            fitness=fields["fitness"][:, 0],
+            self_best=position + fields["self_best"],
+            self_best_value=fields["self_best_value"][:, 0],
+            swarm_best=position + fields["swarm_best"],
+            swarm_best_value=fields["swarm_best_value"][:, 0],
+            neighbours=fields["neighbours"].reshape(len(obs), -1, 5),
         )
 
 
