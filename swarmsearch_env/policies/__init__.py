@@ -86,8 +86,9 @@ PAPER_PRESET: dict[str, Any] = {
     "c2": 1.494,
     # m/s: the speed cap decides the search time; calibrated so that the median pure search
     # time of Sec. 4.2 (all runs; one that does not find the target counts as the longest)
-    # comes nearest the paper's 189 s (benchmarks/paper_experiments.py --calibrate)
-    "max_speed": 0.04,
+    # comes nearest the paper's 189 s (benchmarks/paper_experiments.py --calibrate: 20 seeds
+    # each, medians 651 s at 0.045, 154 s at 0.05, 145 s at 0.055, 98 s at 0.06 m/s)
+    "max_speed": 0.05,
     "max_accel": 0.4,  # m/s^2, a Robotino driver's acceleration limit (PARAMETERS.md)
 }
 
