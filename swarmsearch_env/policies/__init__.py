@@ -14,6 +14,16 @@ omnidrive command in the body frame. Each robot acts on its own observation
 only. ``POLICIES`` lists the names; ``make_config(name, **params)`` gives the
 config dataclass (``MechanicalPSOConfig``, ``ClassicPSOConfig``,
 ``RandomWalkConfig``), ``make_policy(name, env, **params)`` the policy.
+
+The same policies drive A arenas of a batched env at once, on arrays:
+
+    >>> from swarmsearch_env.batched import batched_env
+    >>> from swarmsearch_env.policies import make_array_policy
+    >>> batch = batched_env("paper-arena", 8, max_time=60.0)
+    >>> policy = make_array_policy("mechanical-pso", batch)
+    >>> obs = batch.reset(seed=0)
+    >>> policy.reset(seed=0)  # arena a draws from default_rng(0 + a)
+    >>> obs, rewards, done, time_limit = batch.step(policy.act_array(obs, batch.live))
 """
 
 from __future__ import annotations
@@ -35,6 +45,7 @@ from .base import (
     ObservationBatch,
     Policy,
     SwarmPolicy,
+    SwarmSpec,
     WaypointPolicy,
 )
 from .classic_pso import ClassicPSOConfig, ClassicPSOPolicy, classic_pso_update
@@ -143,6 +154,23 @@ def make_policy(name: str, env: Any, preset: str | None = None, **params: Any) -
     return POLICIES[name].policy(env, make_config(name, preset, **params))
 
 
+def make_array_policy(name: str, batch: Any, preset: str | None = None,
+                      **params: Any) -> SwarmPolicy:
+    """Hand-written policy ``name`` for the A arenas x N robots of ``batch``, acting on arrays.
+
+    ``batch`` is a :class:`~swarmsearch_env.batched.BatchedSwarmSearch` (or a
+    :class:`~.base.SwarmSpec`); ``preset`` and ``params`` as :func:`make_policy` takes them.
+    The policy's ``reset(seed, arenas=None)`` restarts all or some arenas (arena ``a`` seeded
+    ``seed + a``, or one seed per restarted arena), ``act_array(obs, active)`` maps (A, N, obs)
+    observations to the (A, N, 3) commands ``batch.step`` takes. Arena ``a`` with seed ``s``
+    acts as ``make_policy(name, env)`` reset with ``s`` on a single env of that arena.
+    """
+    if name not in POLICIES:
+        raise ValueError(f"unknown hand-written policy {name!r}; known: {sorted(POLICIES)} "
+                         "(learned models act through make_policy on one env)")
+    return POLICIES[name].policy(SwarmSpec.of(batch), make_config(name, preset, **params))
+
+
 __all__ = [
     "PAPER_PRESET",
     "POLICIES",
@@ -162,10 +190,12 @@ __all__ = [
     "RandomWalkConfig",
     "RandomWalkPolicy",
     "SwarmPolicy",
+    "SwarmSpec",
     "WaypointPolicy",
     "braking_limit",
     "classic_pso_update",
     "force_factors_from_classic",
+    "make_array_policy",
     "make_config",
     "make_policy",
     "mechanical_pso_forces",

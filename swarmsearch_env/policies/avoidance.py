@@ -81,6 +81,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -358,10 +359,13 @@ class ObstacleAvoidance:
                  control_dt: float = 0.1,
                  arena_bounds: tuple[float, float, float, float] | None = None) -> None:
         self.config = config
-        # (xmin, xmax, ymin, ymax) of the arena's walls, which the robots know: two hits on one
-        # wall are a flat surface, never a corner between them
-        self.arena_bounds = arena_bounds
         self.n = n_robots
+        # (xmin, xmax, ymin, ymax) of the arena's walls, which the robots know: two hits on one
+        # wall are a flat surface, never a corner between them. One tuple for every robot, or
+        # (n_robots, 4), a row per robot (robots of several arenas); None: no walls known
+        self.bounds: np.ndarray | None = None
+        if arena_bounds is not None:
+            self.set_bounds(np.arange(n_robots), arena_bounds)
         self.body_radius = np.asarray(body_radius, dtype=float)
         self.offsets = np.arange(config.n_sensors) * config.sensor_spacing
         self.memory_steps = max(1, int(round(config.memory / control_dt)))
@@ -375,6 +379,14 @@ class ObstacleAvoidance:
         self.ir_spec = IRSpec(max_range=config.ir_max_range)
         self.free_volts = float(distance_to_volts(np.asarray(config.ir_max_range), self.ir_spec))
         self.reset()
+
+    def set_bounds(self, rows: np.ndarray, bounds: Any) -> None:
+        """The arena walls (xmin, xmax, ymin, ymax) that robots ``rows`` know: one tuple, or a
+        row per robot ((len(rows), 4))."""
+        rows = np.asarray(rows, dtype=int)
+        if self.bounds is None:
+            self.bounds = np.full((self.n, 4), np.nan)
+        self.bounds[rows] = np.broadcast_to(np.asarray(bounds, dtype=float), (rows.size, 4))
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Forget everything (or, with ``rows``, only what those robots remember)."""
@@ -574,7 +586,8 @@ class ObstacleAvoidance:
     def _between_rays(self, position: np.ndarray, hits: np.ndarray, measured: np.ndarray,
                       seen: np.ndarray, gaps: np.ndarray, reach: np.ndarray, angles: np.ndarray,
                       known: np.ndarray, known_seen: np.ndarray, face_corner: np.ndarray,
-                      face_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                      face_ok: np.ndarray, bounds: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """One inferred obstacle point (N, 9, 2) in the 40 degree gap after each ray.
 
         Both rays j and j+1 hit: if other hit points (``known``, (N, K, 2): this
@@ -585,7 +598,8 @@ class ObstacleAvoidance:
         circle over them (Thales): the point of that circle nearest to the robot
         is taken. Only one ray hits, nearer than ``corner_gap``: a surface facing
         it would have reached the other ray too, so it ends between them; the
-        point is put at the hit's range, half-way to the free ray.
+        point is put at the hit's range, half-way to the free ray. Two hits on one arena
+        wall (``bounds`` (N, 4), each robot's xmin, xmax, ymin, ymax) are flat.
         """
         cfg = self.config
         nxt = np.roll(np.arange(hits.shape[1]), -1)
@@ -601,9 +615,9 @@ class ObstacleAvoidance:
         off = np.abs(rel[..., 0] * along[:, :, None, 1] - rel[..., 1] * along[:, :, None, 0])
         beyond = (s < -cfg.flat_extension) | (s > length[..., None] + cfg.flat_extension)
         flat = np.any(known_seen[:, None, :] & beyond & (off < cfg.flat_tolerance), axis=2)
-        if self.arena_bounds is not None:
-            xmin, xmax, ymin, ymax = self.arena_bounds
-            for axis, wall in ((0, xmin), (0, xmax), (1, ymin), (1, ymax)):
+        if bounds is not None:
+            for axis, column in ((0, 0), (0, 1), (1, 2), (1, 3)):
+                wall = bounds[:, column, None]
                 flat |= (np.abs(a[..., axis] - wall) < cfg.flat_tolerance) & (
                     np.abs(b[..., axis] - wall) < cfg.flat_tolerance)
         middle = 0.5 * (a + b)
@@ -671,7 +685,9 @@ class ObstacleAvoidance:
                                                radius[:, None] + ir)
         between, between_seen = self._between_rays(position, hits, seen & ~floor, seen, ir,
                                                    radius[:, None] + ir, angles, known,
-                                                   known_seen, face_corner, face_ok)
+                                                   known_seen, face_corner, face_ok,
+                                                   None if self.bounds is None
+                                                   else self.bounds[idx])
         slot = self.calls[idx] % self.memory_steps
         self.points[idx, slot] = np.concatenate([hits, between], axis=1)
         self.seen[idx, slot] = np.concatenate([seen, between_seen], axis=1)
@@ -729,8 +745,11 @@ class ObstacleAvoidance:
 
     def safe_velocity(self, idx: np.ndarray, position: np.ndarray, heading: np.ndarray,
                       ir: np.ndarray, neighbours: np.ndarray, desired: np.ndarray,
-                      time: float) -> np.ndarray:
+                      time: float | np.ndarray) -> np.ndarray:
         """The velocity (N, 2) nearest to ``desired`` that is safe; follows walls when blocked.
+
+        ``time`` (s) is the robots' clock: one for all, or (N,), each robot's (robots of
+        several arenas, each arena's episode started at its own time).
 
         Two levels of safety (module docstring): keeping ``stop_gap`` (and backing off inside
         it), or, where that leaves no way forward, ``tight_gap``. When neither makes progress

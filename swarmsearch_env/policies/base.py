@@ -4,8 +4,17 @@ A policy maps the observations of the live robots to their omnidrive commands.
 It is decentralised: a robot's action depends only on its own observation and
 its own internal state (its PSO waypoint, its memory of IR hits, its random
 numbers), never on the simulator's truth. Internal state is kept in arrays
-indexed by the robot's position in ``env.possible_agents``, so observations for
-any subset of robots (dropped robots vanish from the dict) are handled.
+with a row per robot, so observations for any subset of robots (dropped robots
+vanish from the dict) are handled.
+
+A hand-written policy drives one arena (built for a PettingZoo env: ``act`` on
+dicts of agents) or A arenas of N robots at once (built for a batched env:
+``act_array`` on (A, N, obs) arrays, see :func:`~swarmsearch_env.policies.make_array_policy`);
+it knows the robots through a :class:`SwarmSpec`. Arena ``a``'s robots are rows
+``a N .. a N + N - 1``; each arena has its own clock (its episode's time and
+iteration count) and its own random generator, and restarts on its own
+(``reset(seed, arenas=[a])``), so that an arena's actions do not depend on how
+many arenas run beside it or when they restarted.
 
 Every hand-written policy runs the same layers, as in the paper's Section 4:
 
@@ -18,8 +27,9 @@ Every hand-written policy runs the same layers, as in the paper's Section 4:
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -90,6 +100,14 @@ class ObservationBatch:
         return cls.from_array(obs, layout, np.array([agent_index[a] for a in agents],
                                                     dtype=int), agents)
 
+    def take(self, which: np.ndarray) -> ObservationBatch:
+        """The batch of some of these robots (``which``: a boolean mask or positions)."""
+        positions = np.arange(self.index.size)[np.asarray(which)]
+        agents = [self.agents[k] for k in positions] if self.agents else []
+        return ObservationBatch(agents=agents, **{
+            f.name: getattr(self, f.name)[positions] for f in dataclasses.fields(self)
+            if f.name != "agents"})
+
     @classmethod
     def from_array(cls, obs: np.ndarray, layout: Mapping[str, slice], index: np.ndarray,
                    agents: list[str] | None = None) -> ObservationBatch:
@@ -138,58 +156,213 @@ class MotionConfig:
     avoidance: AvoidanceConfig = field(default_factory=AvoidanceConfig)
 
 
+@dataclass(frozen=True, eq=False)
+class SwarmSpec:
+    """What a hand-written policy knows of the robots it drives: A arenas of the same N robots.
+
+    Built from an env by :meth:`of` (a PettingZoo env or an env-like view: one arena; a
+    batched env: its A arenas), so that a policy needs no env object to act.
+    """
+
+    names: tuple[str, ...]  # the N robots of an arena
+    n_arenas: int
+    layout: Mapping[str, slice]  # the observation layout
+    control_dt: float  # s
+    mass: np.ndarray  # (N,) kg
+    body_radius: np.ndarray  # (N,) m
+    action_low: np.ndarray  # (N, 3), the action space's bounds
+    action_high: np.ndarray  # (N, 3)
+    bounds: np.ndarray  # (A, 4) each arena's walls: xmin, xmax, ymin, ymax, m
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def of(cls, env: Any) -> SwarmSpec:
+        """The spec of ``env``: a SwarmSpec, a batched env (``n_arenas``, ``scenarios``) or an
+        env-like object (``possible_agents``, ``layout``, ``control_dt``, ``robot_params``,
+        ``action_space``, ``scenario``), whose robots are one arena."""
+        if isinstance(env, SwarmSpec):
+            return env
+        if hasattr(env, "n_arenas") and hasattr(env, "scenarios"):  # BatchedSwarmSearch
+            params = list(env.params)
+            return cls(names=tuple(env.names), n_arenas=int(env.n_arenas),
+                       layout=dict(env.layout), control_dt=float(env.control_dt),
+                       mass=np.array([p.mass for p in params], dtype=float),
+                       body_radius=np.array([p.body_radius for p in params], dtype=float),
+                       action_low=np.asarray(env.low, dtype=float),
+                       action_high=np.asarray(env.high, dtype=float),
+                       bounds=np.array([s.arena.bounds() for s in env.scenarios], dtype=float))
+        names = list(env.possible_agents)
+        params = [env.robot_params[a] for a in names]
+        return cls(names=tuple(names), n_arenas=1, layout=dict(env.layout),
+                   control_dt=float(env.control_dt),
+                   mass=np.array([p.mass for p in params], dtype=float),
+                   body_radius=np.array([p.body_radius for p in params], dtype=float),
+                   action_low=np.stack([env.action_space(a).low for a in names]).astype(float),
+                   action_high=np.stack([env.action_space(a).high for a in names]).astype(float),
+                   bounds=np.array([env.scenario.arena.bounds()], dtype=float))
+
+
+Sample = Callable[[np.random.Generator, int], np.ndarray]
+SeedArg = int | Sequence[int | None] | None
+
+
 class SwarmPolicy(Policy):
     """Base of the hand-written policies: state arrays, avoidance, limits, body-frame commands.
 
     Subclasses give the desired arena-frame velocity of each present robot in
-    :meth:`desired_velocity`; this class makes it safe and sends it.
+    :meth:`desired_velocity`; this class makes it safe and sends it. ``env`` is a
+    :class:`SwarmSpec` or anything :meth:`SwarmSpec.of` takes: one arena (``act`` on dicts)
+    or A arenas (``act_array`` on arrays). State arrays have a row per robot, A N in all.
     """
 
     def __init__(self, env: Any, motion: MotionConfig) -> None:
         if motion.heading_mode not in HEADING_MODES:
             raise ValueError(f"heading_mode must be one of {HEADING_MODES}, "
                              f"got {motion.heading_mode!r}")
-        self.agents = list(env.possible_agents)
+        spec = SwarmSpec.of(env)
+        self.spec = spec
+        A, N = spec.n_arenas, spec.n_robots
+        self.n_arenas = A
+        self.robots_per_arena = N
+        self.agents = list(spec.names)  # the dict interface (one arena)
         self.agent_index = {a: i for i, a in enumerate(self.agents)}
-        self.layout = dict(env.layout)
-        self.control_dt = float(env.control_dt)
-        params = [env.robot_params[a] for a in self.agents]
-        self.mass = np.array([p.mass for p in params], dtype=float)  # (N,) kg
-        self.body_radius = np.array([p.body_radius for p in params], dtype=float)  # (N,) m
-        self.action_low = np.stack([env.action_space(a).low for a in self.agents]).astype(float)
-        self.action_high = np.stack([env.action_space(a).high for a in self.agents]).astype(float)
+        self.layout = dict(spec.layout)
+        self.control_dt = float(spec.control_dt)
+        self.n = A * N  # rows of the state arrays
+        self.arena_of = np.repeat(np.arange(A), N)  # (A N,) the arena of each row
+        self.mass = np.tile(spec.mass, A)  # (A N,) kg
+        self.body_radius = np.tile(spec.body_radius, A)  # (A N,) m
+        self.action_low = np.tile(spec.action_low, (A, 1))
+        self.action_high = np.tile(spec.action_high, (A, 1))
+        self.bounds = np.repeat(np.asarray(spec.bounds, dtype=float), N, axis=0)  # (A N, 4)
         self.motion = motion
-        self.avoidance = ObstacleAvoidance(motion.avoidance, len(self.agents), self.body_radius,
-                                           self.control_dt, env.scenario.arena.bounds())
-        self.n = len(self.agents)
-        self.rng = np.random.default_rng()
-        self.step_count = 0
-        self.time = 0.0
+        self.avoidance = ObstacleAvoidance(motion.avoidance, self.n, self.body_radius,
+                                           self.control_dt, self.bounds)
+        self.rngs = [np.random.default_rng() for _ in range(A)]  # one per arena
+        self.arena_steps = np.zeros(A, dtype=np.int64)  # control steps since each arena's reset
+        self.arena_time = np.zeros(A)  # s, each arena's episode time
         self.last_desired = np.zeros((self.n, 2))  # search layer's velocity, after the caps
         self.last_command = np.zeros((self.n, 2))  # arena-frame velocity last sent, m/s
         self.heading_ref = np.zeros(self.n)
         self.started = np.zeros(self.n, dtype=bool)
         self._was_reset = False
 
+    # ---------------------------------------------------------------- clocks, random numbers
+    @property
+    def step_count(self) -> Any:
+        """Control steps since the episode began: an int for one arena, (A,) for several."""
+        return int(self.arena_steps[0]) if self.n_arenas == 1 else self.arena_steps.copy()
+
+    @step_count.setter
+    def step_count(self, value: Any) -> None:
+        self.arena_steps[:] = value
+
+    @property
+    def time(self) -> Any:
+        """The episode's time, s: a float for one arena, (A,) for several."""
+        return float(self.arena_time[0]) if self.n_arenas == 1 else self.arena_time.copy()
+
+    @time.setter
+    def time(self, value: Any) -> None:
+        self.arena_time[:] = value
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The random generator of a one-arena policy (several arenas: ``rngs[a]``)."""
+        if self.n_arenas != 1:
+            raise AttributeError("a policy of several arenas has one generator per arena: rngs")
+        return self.rngs[0]
+
+    def row_time(self, rows: np.ndarray) -> np.ndarray:
+        """(len(rows),) the episode time, s, of the arena of each of robots ``rows``."""
+        return self.arena_time[self.arena_of[rows]]
+
+    def rows_of(self, arenas: np.ndarray) -> np.ndarray:
+        """The rows of the robots of ``arenas`` (arena indices), arena by arena."""
+        N = self.robots_per_arena
+        return (np.asarray(arenas, dtype=int)[:, None] * N + np.arange(N)).ravel()
+
+    def draw(self, rows: np.ndarray, sample: Sample, axis: int = 0) -> np.ndarray:
+        """Random numbers of robots ``rows``, taken along ``axis`` of what ``sample`` draws.
+
+        ``sample(generator, N)`` draws an arena's numbers for all its N robots (present or
+        not, so that each robot's numbers are its own); every arena with a robot in ``rows``
+        draws from its own generator, so that an arena's numbers do not depend on the others.
+        """
+        rows = np.asarray(rows, dtype=int)
+        N = self.robots_per_arena
+        arena = self.arena_of[rows]
+        drawing = np.unique(arena)
+        if drawing.size == 0:
+            return np.take(sample(np.random.default_rng(0), 0), rows, axis=axis)
+        full = np.concatenate([sample(self.rngs[a], N) for a in drawing], axis=axis)
+        where = np.searchsorted(drawing, arena) * N + (rows - arena * N)
+        return np.take(full, where, axis=axis)
+
+    def _arenas(self, arenas: Any) -> np.ndarray:
+        """Sorted arena indices of ``arenas``: None (all), an (A,) mask or indices."""
+        A = self.n_arenas
+        if arenas is None:
+            return np.arange(A)
+        a = np.asarray(arenas)
+        if a.dtype == bool and a.shape == (A,):
+            return np.flatnonzero(a)
+        if a.ndim == 1 and (a.size == 0 or (a.dtype.kind in "iu" and a.min() >= 0
+                                             and a.max() < A)):
+            return np.unique(a.astype(int))
+        raise ValueError(f"arenas must be None, a boolean mask of shape ({A},) or arena "
+                         f"indices in [0, {A}), got {arenas!r}")
+
     # ---------------------------------------------------------------- episode
-    def reset(self, seed: int | None = None) -> None:
-        self.rng = np.random.default_rng(seed)
-        self.step_count = 0
-        self.time = 0.0
-        self.last_desired[:] = 0.0
-        self.last_command[:] = 0.0
-        self.heading_ref[:] = 0.0
-        self.started[:] = False
-        self.avoidance.reset()
-        self.reset_search()
+    def reset(self, seed: SeedArg = None, arenas: Any = None, *,
+              bounds: np.ndarray | None = None) -> None:
+        """Start a new episode in every arena, or only in ``arenas`` (indices or an (A,) mask).
+
+        The restarted arenas' robots start afresh (motion, avoidance memory and the search
+        layer's state), as do their clocks and random generators; the other arenas go on.
+        ``seed``: None (fresh entropy); an int ``s``: arena ``a`` draws from
+        ``default_rng(s + a)`` (as :class:`~swarmsearch_env.vector.SwarmVecEnv` seeds its
+        arenas), so that a one-arena policy is seeded by ``reset(s)`` as before and an arena's
+        numbers do not depend on how many run beside it; or one seed per restarted arena, in
+        arena order (an evaluation's episode seeds). ``bounds`` ((k, 4) or one (4,)) gives the
+        restarted arenas' walls (xmin, xmax, ymin, ymax) when their layout changed.
+        """
+        which = self._arenas(arenas)
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds: list[Any] = [None if seed is None else int(seed) + int(a) for a in which]
+        else:
+            seeds = list(seed)
+            if len(seeds) != which.size:
+                raise ValueError(f"{len(seeds)} seeds for {which.size} restarted arenas")
+        for a, s in zip(which, seeds, strict=True):
+            self.rngs[a] = np.random.default_rng(s)
+        rows = self.rows_of(which)
+        if bounds is not None:
+            arena_bounds = np.broadcast_to(np.asarray(bounds, dtype=float), (which.size, 4))
+            self.bounds[rows] = np.repeat(arena_bounds, self.robots_per_arena, axis=0)
+            self.avoidance.set_bounds(rows, self.bounds[rows])
+        self.arena_steps[which] = 0
+        self.arena_time[which] = 0.0
+        if which.size == self.n_arenas:
+            self.last_desired[:] = 0.0
+            self.last_command[:] = 0.0
+            self.heading_ref[:] = 0.0
+            self.started[:] = False
+            self.avoidance.reset()
+        else:
+            self.reset_robots(rows)
+        self.reset_search(rows)
         self._was_reset = True
 
     def reset_robots(self, rows: np.ndarray) -> None:
         """Start the motion and avoidance state of robots ``rows`` afresh (the others go on).
 
         A search layer's own state (e.g. a WaypointPolicy's waypoints) is not
-        touched: this serves :class:`~.sb3.ShieldedPolicy`, whose search layer
-        is a learned model.
+        touched, nor the clocks: this serves :class:`~.sb3.ShieldedPolicy`, whose
+        search layer is a learned model.
         """
         rows = np.asarray(rows, dtype=int)
         self.last_desired[rows] = 0.0
@@ -198,8 +371,9 @@ class SwarmPolicy(Policy):
         self.started[rows] = False
         self.avoidance.reset(rows)
 
-    def reset_search(self) -> None:
-        """Reset the search layer's own state (override)."""
+    def reset_search(self, rows: np.ndarray) -> None:
+        """Reset the search layer's own state of robots ``rows`` (override; the generators of
+        their arenas are fresh)."""
 
     @abstractmethod
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
@@ -207,14 +381,56 @@ class SwarmPolicy(Policy):
 
     # ---------------------------------------------------------------- step
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Omnidrive commands of the agents in ``observations`` (a policy of one arena)."""
+        if self.n_arenas != 1:
+            raise ValueError(f"this policy drives {self.n_arenas} arenas: call act_array")
         if not self._was_reset:
             self.reset(None)
         if not observations:
-            self.step_count += 1
-            self.time = self.step_count * self.control_dt
+            self._tick()
             return {}
         batch = ObservationBatch.from_dict(observations, self.layout, self.agent_index)
+        command = self.commands(batch)
+        self._tick()
+        return {a: command[k].astype(np.float32) for k, a in enumerate(batch.agents)}
+
+    def act_array(self, observations: np.ndarray, active: np.ndarray | None = None
+                  ) -> np.ndarray:
+        """(A, N, 3) float32 commands, as the batched env's ``step`` takes them, of the
+        (A, N, obs) ``observations``; every arena's clock advances one step.
+
+        Only robots ``active`` ((A, N) bool, e.g. the batched env's ``live``) act; the
+        others get zeros and their state stands still. Default: the robots whose
+        observation is not all zero (the batched env zeroes those that dropped out).
+        """
+        A, N = self.n_arenas, self.robots_per_arena
+        obs = np.asarray(observations)
+        if obs.ndim != 3 or obs.shape[:2] != (A, N):
+            raise ValueError(f"observations must have shape ({A}, {N}, obs_size), "
+                             f"got {obs.shape}")
+        if not self._was_reset:
+            self.reset(None)
+        flat = obs.reshape(A * N, -1)
+        if active is None:
+            mask = np.any(flat != 0, axis=1)
+        else:
+            mask = np.asarray(active, dtype=bool).reshape(A * N)
+        rows = np.flatnonzero(mask)
+        out = np.zeros((A * N, 3), dtype=np.float32)
+        if rows.size:
+            batch = ObservationBatch.from_array(flat[rows].astype(float), self.layout, rows)
+            out[rows] = self.commands(batch).astype(np.float32)
+        self._tick()
+        return out.reshape(A, N, 3)
+
+    def _tick(self) -> None:
+        self.arena_steps += 1
+        self.arena_time = self.arena_steps * self.control_dt
+
+    def commands(self, batch: ObservationBatch) -> np.ndarray:
+        """(N, 3) omnidrive commands of the robots in ``batch`` (not empty), float64."""
         idx = batch.index
+        now = self.row_time(idx)
         fresh = ~self.started[idx]
         self.heading_ref[idx[fresh]] = batch.heading[fresh]  # hold the heading of the start
         self.started[idx] = True
@@ -225,7 +441,7 @@ class SwarmPolicy(Policy):
         self.last_desired[idx] = v_des
         # avoidance has priority and may brake or turn harder than the trajectory asks
         v_safe = self.avoidance.safe_velocity(
-            idx, batch.position, batch.heading, batch.ir, batch.neighbours, v_des, self.time
+            idx, batch.position, batch.heading, batch.ir, batch.neighbours, v_des, now
         )
         v_cmd = limit_speed(v_safe, self.motion.max_speed)
         self.last_command[idx] = v_cmd
@@ -235,7 +451,7 @@ class SwarmPolicy(Policy):
         omega = heading_rate(batch.heading, self.heading_ref[idx], self.motion.heading_gain,
                              self.motion.max_turn_rate)
         if self.motion.heading_mode == "scan":
-            following = self.time <= self.avoidance.follow_until[idx]
+            following = now <= self.avoidance.follow_until[idx]
             moving = np.linalg.norm(v_cmd, axis=1) > 0.05
             near = self.avoidance.static_gap[idx] < self.motion.scan_range
             scanning = following & moving & near
@@ -247,10 +463,7 @@ class SwarmPolicy(Policy):
         omega = np.where(stuck, self.motion.scan_rate, omega)
         self.heading_ref[idx] = np.where(stuck, batch.heading, self.heading_ref[idx])
         command = omnidrive_command(v_cmd, batch.heading, omega)
-        command = np.clip(command, self.action_low[idx], self.action_high[idx])
-        self.step_count += 1
-        self.time = self.step_count * self.control_dt
-        return {a: command[k].astype(np.float32) for k, a in enumerate(batch.agents)}
+        return np.clip(command, self.action_low[idx], self.action_high[idx])
 
 
 ANCHORS = ("robot", "particle")
@@ -264,7 +477,8 @@ class WaypointPolicy(SwarmPolicy):
     is re-anchored where the avoidance has let it go) or the previous waypoint
     (``anchor="particle"``: the particle moves on its own, kept inside the
     arena, and the robot chases it). :meth:`iterate` gives ``x^{s+1}``; the
-    segment from ``x^s`` to it is tracked by :func:`track_segment`.
+    segment from ``x^s`` to it is tracked by :func:`track_segment`. Each arena
+    iterates every ``period`` from its own reset (its own iteration count).
     """
 
     def __init__(self, env: Any, motion: MotionConfig, period: float,
@@ -280,25 +494,40 @@ class WaypointPolicy(SwarmPolicy):
         self.steps_per_iteration = steps
         self.tracking_gain = float(tracking_gain)
         self.anchor = anchor
-        xmin, xmax, ymin, ymax = env.scenario.arena.bounds()
-        margin = self.body_radius[:, None]
-        self.arena_low = np.array([xmin, ymin]) + margin  # (N, 2) where a centre can be
-        self.arena_high = np.array([xmax, ymax]) - margin
         self.segment_start = np.zeros((self.n, 2))
         self.segment_velocity = np.zeros((self.n, 2))
         self.waypoint = np.zeros((self.n, 2))
-        self.iteration = 0
+        self.iterations = np.zeros(self.n_arenas, dtype=np.int64)  # per arena
         self.best_known = np.full(self.n, np.inf)  # swarm best value each robot was told of
         self.improved_at = np.zeros(self.n)  # s, when it last improved
 
-    def reset_search(self) -> None:
-        self.segment_start[:] = 0.0
-        self.segment_velocity[:] = 0.0
-        self.waypoint[:] = 0.0
-        self.iteration = 0
-        self.best_known[:] = np.inf
-        self.improved_at[:] = 0.0
-        self.reset_iterations()
+    @property
+    def arena_low(self) -> np.ndarray:
+        """(A N, 2) the lowest x, y a robot's centre can have in its arena."""
+        return self.bounds[:, [0, 2]] + self.body_radius[:, None]
+
+    @property
+    def arena_high(self) -> np.ndarray:
+        """(A N, 2) the highest x, y a robot's centre can have in its arena."""
+        return self.bounds[:, [1, 3]] - self.body_radius[:, None]
+
+    @property
+    def iteration(self) -> Any:
+        """Search iterations so far: an int for one arena, (A,) for several."""
+        return int(self.iterations[0]) if self.n_arenas == 1 else self.iterations.copy()
+
+    @iteration.setter
+    def iteration(self, value: Any) -> None:
+        self.iterations[:] = value
+
+    def reset_search(self, rows: np.ndarray) -> None:
+        self.segment_start[rows] = 0.0
+        self.segment_velocity[rows] = 0.0
+        self.waypoint[rows] = 0.0
+        self.iterations[np.unique(self.arena_of[rows])] = 0
+        self.best_known[rows] = np.inf
+        self.improved_at[rows] = 0.0
+        self.reset_iterations(rows)
 
     def stagnating(self, batch: ObservationBatch, after: float,
                    tolerance: float = 0.0) -> np.ndarray:
@@ -311,39 +540,48 @@ class WaypointPolicy(SwarmPolicy):
         local optimum, each bettering the best by millimetres, do not hold it off.
         """
         idx = batch.index
+        now = self.row_time(idx)
         value = batch.swarm_best_value
         known = self.best_known[idx]
         better = value < known - tolerance * np.where(np.isfinite(known), np.abs(known), 0.0)
         self.best_known[idx] = np.where(better, value, known)
-        self.improved_at[idx] = np.where(better, self.time, self.improved_at[idx])
-        return self.time - self.improved_at[idx] > after
+        self.improved_at[idx] = np.where(better, now, self.improved_at[idx])
+        return now - self.improved_at[idx] > after
 
-    def reset_iterations(self) -> None:
-        """Reset the iteration state of the search algorithm (override)."""
+    def reset_iterations(self, rows: np.ndarray) -> None:
+        """Reset the iteration state of the search algorithm of robots ``rows`` (override)."""
 
     @abstractmethod
     def iterate(self, batch: ObservationBatch, x: np.ndarray) -> np.ndarray:
-        """One search iteration from particle positions ``x`` (N, 2): the next waypoints."""
+        """One search iteration from particle positions ``x`` (N, 2): the next waypoints.
+
+        ``batch`` holds the robots of the arenas that iterate now (all their present robots).
+        """
 
     def reference_positions(self) -> np.ndarray:
-        """(N, 2) the point of the computed trajectory each robot is tracking now (arena frame)."""
-        phase = (self.step_count - 1) % self.steps_per_iteration + 1
-        fraction = min(1.0, phase * self.control_dt / self.period)
-        return self.segment_start + self.segment_velocity * fraction * self.period
+        """(A N, 2) the point of the computed trajectory each robot is tracking now (arena
+        frame)."""
+        phase = (self.arena_steps[self.arena_of] - 1) % self.steps_per_iteration + 1
+        fraction = np.minimum(1.0, phase * self.control_dt / self.period)
+        return self.segment_start + self.segment_velocity * fraction[:, None] * self.period
 
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
         idx = batch.index
-        phase = self.step_count % self.steps_per_iteration
-        if phase == 0:
-            robot = self.anchor == "robot" or self.iteration == 0
-            x = batch.position if robot else self.waypoint[idx]
-            waypoint = self.iterate(batch, x)
+        arena = self.arena_of[idx]
+        phase = self.arena_steps[arena] % self.steps_per_iteration
+        due = phase == 0  # the robots of the arenas that start an iteration now
+        if due.any():
+            sub = batch.take(due)
+            rows, iterating = sub.index, arena[due]
+            robot = (self.anchor == "robot") | (self.iterations[iterating] == 0)
+            x = np.where(robot[:, None], sub.position, self.waypoint[rows])
+            waypoint = self.iterate(sub, x)
             if self.anchor == "particle":
-                waypoint = np.clip(waypoint, self.arena_low[idx], self.arena_high[idx])
-            self.segment_start[idx] = x
-            self.segment_velocity[idx] = (waypoint - x) / self.period
-            self.waypoint[idx] = waypoint
-            self.iteration += 1
-        elapsed = np.full(idx.size, (phase + 1) * self.control_dt)
+                waypoint = np.clip(waypoint, self.arena_low[rows], self.arena_high[rows])
+            self.segment_start[rows] = x
+            self.segment_velocity[rows] = (waypoint - x) / self.period
+            self.waypoint[rows] = waypoint
+            self.iterations[np.unique(iterating)] += 1
+        elapsed = (phase + 1) * self.control_dt
         return track_segment(batch.position, self.segment_start[idx], self.segment_velocity[idx],
                              elapsed, self.period, self.tracking_gain, self.motion.max_speed)

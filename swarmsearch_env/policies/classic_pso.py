@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .base import MotionConfig, ObservationBatch, WaypointPolicy
-from .mechanical_pso import leader_exploration
+from .mechanical_pso import leader_exploration, uniform_pairs
 from .position_control import limit_speed
 
 
@@ -70,17 +70,19 @@ class ClassicPSOPolicy(WaypointPolicy):
         self.config = config
         self.displacement = np.zeros((self.n, 2))  # Delta x^s, m per iteration
 
-    def reset_iterations(self) -> None:
-        step = self.config.initial_step * self.rng.random(self.n)
-        angle = self.rng.uniform(-np.pi, np.pi, self.n)
-        self.displacement = step[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
+    def reset_iterations(self, rows: np.ndarray) -> None:
+        step = self.config.initial_step * self.draw(rows, lambda g, n: g.random(n))
+        angle = self.draw(rows, lambda g, n: g.uniform(-np.pi, np.pi, n))
+        self.displacement[rows] = step[:, None] * np.column_stack([np.cos(angle),
+                                                                   np.sin(angle)])
 
     def iterate(self, batch: ObservationBatch, x: np.ndarray) -> np.ndarray:
         idx, cfg = batch.index, self.config
         width = 2 if cfg.random_per_dimension else 1
-        r = self.rng.random((2, self.n, width))[:, idx]
-        explore = leader_exploration(self.rng, self.n, idx, batch, cfg.explore_radius, 1.0)
-        wander = self.rng.uniform(-1.0, 1.0, (self.n, 2))[idx]
+        r = self.draw(idx, lambda g, n: g.random((2, n, width)), axis=1)
+        explore = leader_exploration(self.draw(idx, uniform_pairs), batch, cfg.explore_radius,
+                                     1.0)
+        wander = self.draw(idx, uniform_pairs)
         if cfg.stagnation_time is not None:
             leader = batch.self_best_value <= batch.swarm_best_value  # explores anyway
             stuck = self.stagnating(batch, cfg.stagnation_time) & ~leader

@@ -130,17 +130,21 @@ def mechanical_pso_update(
     return x_next, xdot_next
 
 
-def leader_exploration(rng: np.random.Generator, n: int, idx: np.ndarray,
-                       batch: ObservationBatch, radius: float, dt: float) -> np.ndarray:
+def uniform_pairs(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 2) uniform numbers in [-1, 1) (the leader's and a stagnating robot's random force)."""
+    return rng.uniform(-1.0, 1.0, (n, 2))
+
+
+def leader_exploration(draw: np.ndarray, batch: ObservationBatch, radius: float,
+                       dt: float) -> np.ndarray:
     """(N, 2) random acceleration of the leaders, zero for the others.
 
     A robot whose own best is the swarm best (from its own observation) is
     pulled by nothing in eq. 28 and would stop for good; a uniform random
     acceleration of up to ``radius / dt^2`` per axis makes it search around the
-    best, like the best particle of guaranteed-convergence PSO. Drawn for all
-    ``n`` robots so that each robot's numbers are its own.
+    best, like the best particle of guaranteed-convergence PSO. ``draw`` (N, 2):
+    the robots' uniform numbers in [-1, 1) (see :meth:`~.base.SwarmPolicy.draw`).
     """
-    draw = rng.uniform(-1.0, 1.0, (n, 2))[idx]
     leader = batch.self_best_value <= batch.swarm_best_value
     return np.where(leader[:, None], radius / dt**2 * draw, 0.0)
 
@@ -251,46 +255,50 @@ class MechanicalPSOPolicy(WaypointPolicy):
         self.leg_left = np.zeros(self.n)
         self.walking = np.zeros(self.n, dtype=bool)  # on a leg at the last iteration
 
-    def reset_iterations(self) -> None:
-        self.leg_direction[:] = 0.0
-        self.leg_left[:] = 0.0
-        self.walking[:] = False
-        speed = self.config.initial_speed * self.rng.random(self.n)
-        angle = self.rng.uniform(-np.pi, np.pi, self.n)
-        self.pso_velocity = speed[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
-        self.last_accel[:] = 0.0
-        self.sampled_best_value[:] = np.inf
-        self.sampled_best[:] = 0.0
+    def reset_iterations(self, rows: np.ndarray) -> None:
+        self.leg_direction[rows] = 0.0
+        self.leg_left[rows] = 0.0
+        self.walking[rows] = False
+        speed = self.config.initial_speed * self.draw(rows, lambda g, n: g.random(n))
+        angle = self.draw(rows, lambda g, n: g.uniform(-np.pi, np.pi, n))
+        self.pso_velocity[rows] = speed[:, None] * np.column_stack([np.cos(angle),
+                                                                    np.sin(angle)])
+        self.last_accel[rows] = 0.0
+        self.sampled_best_value[rows] = np.inf
+        self.sampled_best[rows] = 0.0
 
     def sampled_bests(self, batch: ObservationBatch) -> tuple[np.ndarray, np.ndarray]:
         """Personal (N, 2) and swarm (N, 2) bests of the fitness sampled at this iteration.
 
         Each present robot reports its fitness where it stands; the evaluation centre keeps
-        each robot's best report and tells every robot the best of all (a robot that has
-        dropped out reports no more, its last best is kept, as in the env's centre).
+        each robot's best report and tells every robot the best of all in its arena (a robot
+        that has dropped out reports no more, its last best is kept, as in the env's centre).
         """
         idx = batch.index
         better = batch.fitness < self.sampled_best_value[idx]
         self.sampled_best_value[idx] = np.where(better, batch.fitness,
                                                 self.sampled_best_value[idx])
         self.sampled_best[idx] = np.where(better[:, None], batch.position, self.sampled_best[idx])
-        best = int(np.argmin(self.sampled_best_value))
-        return self.sampled_best[idx], np.broadcast_to(self.sampled_best[best], (idx.size, 2))
+        N = self.robots_per_arena
+        best = np.argmin(self.sampled_best_value.reshape(self.n_arenas, N), axis=1)
+        best_row = (np.arange(self.n_arenas) * N + best)[self.arena_of[idx]]
+        return self.sampled_best[idx], self.sampled_best[best_row]
 
     def iterate(self, batch: ObservationBatch, x: np.ndarray) -> np.ndarray:
         idx, cfg = batch.index, self.config
         width = 2 if cfg.random_per_dimension else 1
         # random factors for every robot (present or not), so a robot's draw is its own
-        r = self.rng.random((2, self.n, width))[:, idx]
+        r = self.draw(idx, lambda g, n: g.random((2, n, width)), axis=1)
         r3: np.ndarray | float = 1.0
         if cfg.inertia_random > 0.0:
-            r3 = 1.0 + cfg.inertia_random * self.rng.uniform(-1.0, 1.0, (self.n, width))[idx]
+            r3 = 1.0 + cfg.inertia_random * self.draw(
+                idx, lambda g, n: g.uniform(-1.0, 1.0, (n, width)))
         self_best, swarm_best = batch.self_best, batch.swarm_best
         if cfg.fitness_sampling == "iteration":
             self_best, swarm_best = self.sampled_bests(batch)
-        explore = leader_exploration(self.rng, self.n, idx, batch, cfg.explore_radius,
+        explore = leader_exploration(self.draw(idx, uniform_pairs), batch, cfg.explore_radius,
                                      self.period)
-        wander = self.rng.uniform(-1.0, 1.0, (self.n, 2))[idx]
+        wander = self.draw(idx, uniform_pairs)
         if cfg.stagnation_time is not None:
             # stagnating robots search on their own: no pull, a large random force
             leader = batch.self_best_value <= batch.swarm_best_value  # explores anyway
@@ -301,9 +309,11 @@ class MechanicalPSOPolicy(WaypointPolicy):
                                explore)
             walking = self.leg_walk(batch, stuck) if cfg.stagnation_walk == "walk" else None
         xdot = self.pso_velocity[idx]
-        if cfg.velocity_source == "measured" and self.iteration > 0:
+        if cfg.velocity_source == "measured":
             # the robot is the particle: its velocity is what it did over the last segment
-            xdot = (batch.position - self.segment_start[idx]) / self.period
+            later = self.iterations[self.arena_of[idx]] > 0
+            xdot = np.where(later[:, None], (batch.position - self.segment_start[idx])
+                            / self.period, xdot)
         # "odometry": the inertia force of eq. 28 acts on the velocity the robot measures; the
         # particle's own velocity still carries over and moves it (eq. 29)
         damped = batch.velocity if cfg.velocity_source == "odometry" else None
@@ -325,7 +335,7 @@ class MechanicalPSOPolicy(WaypointPolicy):
     def leg_walk(self, batch: ObservationBatch, stuck: np.ndarray) -> np.ndarray:
         """(n,) bool: the stagnating robots, each on a straight leg (a new one where due)."""
         idx, cfg = batch.index, self.config
-        draws = self.rng.random((2, self.n))[:, idx]  # drawn for all robots: each its own
+        draws = self.draw(idx, lambda g, n: g.random((2, n)), axis=1)  # each robot its own
         blocked = self.avoidance.blocked[idx]
         new_leg = stuck & ((self.leg_left[idx] <= 0.0) | blocked)
         angle = 2.0 * np.pi * draws[0]

@@ -47,10 +47,10 @@ class RandomWalkPolicy(SwarmPolicy):
         self.remaining = np.zeros(self.n)  # m left on the current leg
         self.blocked_time = np.zeros(self.n)
 
-    def reset_search(self) -> None:
-        self.direction[:] = 0.0
-        self.remaining[:] = 0.0
-        self.blocked_time[:] = 0.0
+    def reset_search(self, rows: np.ndarray) -> None:
+        self.direction[rows] = 0.0
+        self.remaining[rows] = 0.0
+        self.blocked_time[rows] = 0.0
 
     def _leg_lengths(self, u: np.ndarray) -> np.ndarray:
         cfg = self.config
@@ -62,7 +62,7 @@ class RandomWalkPolicy(SwarmPolicy):
 
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
         idx, cfg = batch.index, self.config
-        draws = self.rng.random((2, self.n))[:, idx]  # drawn for all robots: each its own
+        draws = self.draw(idx, lambda g, n: g.random((2, n)), axis=1)  # each robot its own
         blocked = self.avoidance.blocked[idx]
         self.blocked_time[idx] = np.where(blocked, self.blocked_time[idx] + self.control_dt, 0.0)
         new_leg = (self.remaining[idx] <= 0.0) | (self.blocked_time[idx] >= cfg.turn_after)

@@ -91,8 +91,9 @@ class ShieldedPolicy(SwarmPolicy):
         self.learned = learned
         self._proposed: dict[str, np.ndarray] = {}
 
-    def reset(self, seed: int | None = None) -> None:
-        super().reset(seed)
+    def reset(self, seed: Any = None, arenas: Any = None, *,
+              bounds: np.ndarray | None = None) -> None:
+        super().reset(seed, arenas, bounds=bounds)
         self.learned.reset(seed)
 
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
