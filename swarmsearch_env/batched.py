@@ -28,7 +28,7 @@ are repeatable: the same seed and arena count give the same trajectories.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -188,14 +188,25 @@ class BatchedSwarmSearch:
         raise ValueError(f"arenas must be a boolean mask of shape ({A},) or integer arena "
                          f"indices in [0, {A}), got {arenas!r}")
 
-    def reset_arenas(self, arenas: Any) -> np.ndarray:
+    def reset_arenas(self, arenas: Any, seeds: Sequence[int] | None = None) -> np.ndarray:
         """Restart some arenas in place; (A, N, obs) observations.
 
         ``arenas`` is a boolean mask (A,) or integer arena indices (e.g. ``[0, 2]``).
         The observations of the other arenas in the result are recomputed, not
-        advanced: use only the rows of the restarted arenas.
+        advanced: use only the rows of the restarted arenas. ``seeds`` (one integer per
+        restarted arena, in arena order) first reseeds their own streams, from which
+        their layouts and fault plans are drawn as a single env reset with that seed
+        draws them (an episode's seed); the step noise stays the batch's one stream.
         """
         arenas = self.arena_mask(arenas)
+        if seeds is not None:
+            which = np.flatnonzero(arenas)
+            seeds = [check_seed(s) for s in seeds]
+            if len(seeds) != which.size or any(s is None for s in seeds):
+                raise ValueError(f"seeds must be {which.size} integers >= 0, one per restarted "
+                                 f"arena, got {seeds!r}")
+            for a, s in zip(which, seeds, strict=True):
+                self._arena_rngs[a] = np.random.default_rng(s)
         for a in np.flatnonzero(arenas):
             new = self._draw_scenario(a)
             changed = new is not self.scenarios[a]

@@ -3,6 +3,8 @@
 An episode is run with any :class:`~swarmsearch_env.policies.Policy` on any
 scenario; the result keeps the trajectories and velocities that the paper's
 figures show, the per-episode metrics, and optionally the video frames.
+:func:`run_batched_episodes` runs many seeded episodes of a hand-written policy
+on the batched env at once (metrics only), several times faster.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import contextlib
 import json
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -132,6 +134,79 @@ def _run_episode(env: SwarmSearchEnv, policy: Any, seed: int, record_frames: boo
         computed=np.asarray(computed) if computed else None,
         computed_steps=getattr(policy, "steps_per_iteration", None) if computed else None,
     )
+
+
+def run_batched_episodes(
+    policy: str,
+    seeds: Sequence[int],
+    scenario: str | Scenario = "paper-arena",
+    *,
+    n_arenas: int = 16,
+    preset: str | None = None,
+    policy_params: Mapping[str, Any] | None = None,
+    noise_seed: int = 0,
+    on_episode: Callable[[dict[str, Any]], None] | None = None,
+    **options: Any,
+) -> list[dict[str, Any]]:
+    """Episode metrics of hand-written ``policy`` for each of ``seeds``, in their order, run
+    ``n_arenas`` at a time on the batched env; an arena that ends restarts with the next seed.
+
+    ``preset`` and ``policy_params`` as :func:`~swarmsearch_env.policies.make_policy` takes
+    them; ``options`` are the env's (:class:`~swarmsearch_env.config.EnvConfig` fields, e.g.
+    ``max_time``, or ``config=``). Each row has the keys of :func:`run_episode`'s metrics
+    (``wall_time``: while the episode ran, beside the others). An episode's seed seeds its
+    policy and its arena's own stream (layout, fault plan) as ``run_episode(env, policy,
+    seed)`` seeds the single env and the policy, so that without step noise (localisation,
+    fitness or IR noise, packet loss: the batch's one stream, seeded by ``noise_seed``) an
+    episode is that of the single env: bit for bit in arena 0, to the rounding of the
+    arenas' offsets in the shared Space in the others (which contacts can grow).
+    ``on_episode`` is called with each row as its episode ends.
+    """
+    from .batched import batched_env
+    from .policies import make_array_policy
+
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        return []
+    batch = batched_env(scenario, min(int(n_arenas), len(seeds)), **options)
+    driver = make_array_policy(policy, batch, preset, **dict(policy_params or {}))
+    A = batch.n_arenas
+    results: list[dict[str, Any] | None] = [None] * len(seeds)
+    running = np.full(A, -1)  # the episode (index into seeds) each arena runs
+    started = np.zeros(A)
+    batch.reset(seed=noise_seed)
+    obs = np.zeros((A, batch.n_robots, batch.obs_size), np.float32)
+    queue = iter(range(len(seeds)))
+
+    def start(arenas: list[int]) -> None:
+        episodes = [next(queue) for _ in arenas]
+        fresh = batch.reset_arenas(arenas, seeds=[seeds[k] for k in episodes])
+        obs[arenas] = fresh[arenas]
+        driver.reset([seeds[k] for k in episodes], arenas=arenas,
+                     bounds=[batch.scenarios[a].arena.bounds() for a in arenas])
+        running[arenas] = episodes
+        started[arenas] = time.perf_counter()
+
+    start(list(range(A)))
+    pending = len(seeds) - A
+    name = getattr(driver, "name", policy)
+    while (running >= 0).any():
+        obs, _, done, _ = batch.step(driver.act_array(obs, batch.live))
+        ended = np.flatnonzero(done & (running >= 0)).tolist()
+        for a in ended:
+            k = int(running[a])
+            row = {**batch.episode_metrics(a), "real_robots": {}, "real_time_overruns": 0,
+                   "seed": seeds[k], "policy": name,
+                   "wall_time": time.perf_counter() - started[a]}
+            results[k] = row
+            running[a] = -1
+            if on_episode is not None:
+                on_episode(row)
+        again = ended[:max(0, pending)]
+        if again:
+            pending -= len(again)
+            start(again)
+    return [r for r in results if r is not None]
 
 
 def gif_frame_duration(fps: float) -> int:
