@@ -97,6 +97,29 @@ def test_the_projection_is_the_nearest_safe_velocity() -> None:
         np.testing.assert_allclose(got, reference_projection(d, u, b), atol=1e-9)
 
 
+def test_the_compiled_refutation_is_the_numpy_one() -> None:
+    """Rays passing near points, at the thresholds too (points on rays, at the ends)."""
+    from swarmsearch_env.policies.avoidance import AvoidanceConfig, ObstacleAvoidance
+
+    rng = np.random.default_rng(2)
+    avoid = ObstacleAvoidance(AvoidanceConfig(), 6, np.full(6, RADIUS))
+    origins = rng.uniform(-1.0, 1.0, (6, 90, 2))
+    angles = rng.uniform(-np.pi, np.pi, (6, 90))
+    reach = rng.uniform(0.0, 0.5, (6, 90))
+    along = rng.uniform(0.0, 0.6, (6, 40, 1))
+    ray = rng.integers(90, size=(6, 40))
+    rows = np.arange(6)[:, None]
+    e = np.stack([np.cos(angles[rows, ray]), np.sin(angles[rows, ray])], axis=-1)
+    off = rng.choice([0.0, 0.005, 0.0099, 0.02], size=(6, 40, 1))
+    points = origins[rows, ray] + along * e + off * e[..., ::-1] * [1, -1]
+    points = np.concatenate([points, rng.uniform(-1.0, 1.0, (6, 140, 2))], axis=1)
+    radius = np.full(6, RADIUS)
+    got = avoid._refuted(points, origins, angles, reach, radius)
+    want = avoid._refuted_reference(points, origins, angles, reach, radius)
+    np.testing.assert_array_equal(got, want)
+    assert want.any() and not want.all()
+
+
 def test_a_safe_velocity_is_kept_exactly_and_squeezed_ones_slide() -> None:
     d = np.array([[0.3, 0.1]])
     u = np.array([[[1.0, 0.0], [-1.0, 0.0]]])

@@ -305,6 +305,32 @@ def _project(queries: np.ndarray, directions: np.ndarray, limits: np.ndarray,
 _project_kernel = njit(cache=True, nogil=True)(_project) if njit is not None else _project
 
 
+def _refute(points: np.ndarray, origins: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+            reach: np.ndarray, radius: np.ndarray, width: float, margin: float,
+            out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out[i, p]``: a ray of robot i (from ``origins[i, r]`` along ``(cos, sin)[i, r]``,
+    free from ``radius[i]`` to ``reach[i, r] - margin``) passed within ``width`` of
+    ``points[i, p]``. The loops of :meth:`ObstacleAvoidance._refuted_reference`, in the
+    same floating-point operations, without its (N, P, R, 2) temporaries."""
+    n, m = points.shape[0], points.shape[1]
+    rays = origins.shape[1]
+    for i in range(n):
+        for k in range(m):
+            hit = False
+            for j in range(rays):
+                w0 = points[i, k, 0] - origins[i, j, 0]
+                w1 = points[i, k, 1] - origins[i, j, 1]
+                along = w0 * cos[i, j] + w1 * sin[i, j]
+                if along > radius[i] and along < reach[i, j] - margin:
+                    if abs(w0 * sin[i, j] - w1 * cos[i, j]) < width:
+                        hit = True
+                        break
+            out[i, k] = hit
+
+
+_refute_kernel = njit(cache=True, nogil=True)(_refute) if njit is not None else None
+
+
 def project_velocity(velocity: np.ndarray, directions: np.ndarray,
                      limits: np.ndarray) -> np.ndarray:
     """The safe velocity nearest to ``velocity``: its projection onto ``{v : v . u_m <= b_m}``.
@@ -655,6 +681,24 @@ class ObstacleAvoidance:
 
     def _refuted(self, points: np.ndarray, origins: np.ndarray, angles: np.ndarray,
                  reach: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        """(N, P) bool: a ray (from ``origins`` (N, R, 2) at ``angles`` (N, R), free from the
+        body surface to ``reach`` (N, R) from its origin) passed through points (N, P, 2).
+
+        Compiled (:func:`_refute`); :meth:`_refuted_reference` is the numpy original."""
+        if _refute_kernel is None:  # pragma: no cover - numba missing
+            return self._refuted_reference(points, origins, angles, reach, radius)
+        cfg = self.config
+        out = np.empty(points.shape[:2], dtype=np.bool_)
+        f = np.float64
+        _refute_kernel(np.ascontiguousarray(points, f), np.ascontiguousarray(origins, f),
+                       np.ascontiguousarray(np.cos(angles), f),
+                       np.ascontiguousarray(np.sin(angles), f),
+                       np.ascontiguousarray(reach, f), np.ascontiguousarray(radius, f),
+                       float(cfg.refute_width), float(cfg.refute_margin), out)
+        return out
+
+    def _refuted_reference(self, points: np.ndarray, origins: np.ndarray, angles: np.ndarray,
+                           reach: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """(N, P) bool: a ray (from ``origins`` (N, R, 2) at ``angles`` (N, R), free from the
         body surface to ``reach`` (N, R) from its origin) passed through points (N, P, 2)."""
         cfg = self.config
