@@ -115,6 +115,9 @@ def test_each_arena_draws_from_its_own_generator() -> None:
     policy.reset([1, 2], arenas=[0, 2])
     assert policy.draw(np.array([0]), lambda g, n: g.random(n))[0] == (
         np.random.default_rng(1).random(8)[0])
+    policy.reset(0, arenas=[1], bounds=(-1.0, 1.0, -2.0, 2.0))  # a new layout's walls
+    np.testing.assert_array_equal(policy.avoidance.bounds[8:16], [[-1.0, 1.0, -2.0, 2.0]] * 8)
+    np.testing.assert_array_equal(policy.bounds[:8], [[-1.5, 1.5, -1.5, 1.5]] * 8)
     with pytest.raises(ValueError, match="seeds for"):
         policy.reset([1], arenas=[0, 2])
     with pytest.raises(ValueError, match="act_array"):
