@@ -120,6 +120,27 @@ def test_the_compiled_refutation_is_the_numpy_one() -> None:
     assert want.any() and not want.all()
 
 
+def test_the_compiled_flat_surface_test_is_the_numpy_one() -> None:
+    from swarmsearch_env.policies.avoidance import flat_reference, flat_segments
+
+    rng = np.random.default_rng(3)
+    start = rng.uniform(-1.0, 1.0, (5, 9, 2))
+    angle = rng.uniform(-np.pi, np.pi, (5, 9))
+    along = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    length = rng.uniform(0.0, 0.3, (5, 9))
+    # points on the segments' lines (some beyond the ends), a little off them, and anywhere
+    t = rng.uniform(-0.2, 0.5, (5, 9, 6, 1))
+    off = rng.choice([0.0, 0.01, 0.0149, 0.03], size=(5, 9, 6, 1))
+    normal = along[:, :, None, ::-1] * [1, -1]
+    on = start[:, :, None] + t * along[:, :, None] + off * normal
+    known = np.concatenate([on.reshape(5, -1, 2), rng.uniform(-1.0, 1.0, (5, 40, 2))], axis=1)
+    seen = rng.random(known.shape[:2]) < 0.8
+    got = flat_segments(known, seen, start, along, length, 0.03, 0.015)
+    want = flat_reference(known, seen, start, along, length, 0.03, 0.015)
+    np.testing.assert_array_equal(got, want)
+    assert want.any() and not want.all()
+
+
 def test_a_safe_velocity_is_kept_exactly_and_squeezed_ones_slide() -> None:
     d = np.array([[0.3, 0.1]])
     u = np.array([[[1.0, 0.0], [-1.0, 0.0]]])

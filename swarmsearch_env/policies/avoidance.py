@@ -331,6 +331,61 @@ def _refute(points: np.ndarray, origins: np.ndarray, cos: np.ndarray, sin: np.nd
 _refute_kernel = njit(cache=True, nogil=True)(_refute) if njit is not None else None
 
 
+def _flat(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray, along: np.ndarray,
+          length: np.ndarray, extension: float, tolerance: float,
+          out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out[i, k]``: a seen point of ``known[i]`` lies within ``tolerance`` of the line of
+    segment k (from ``start[i, k]`` along the unit ``along[i, k]``, ``length[i, k]`` long),
+    more than ``extension`` beyond either end. The flat-surface test of
+    :meth:`ObstacleAvoidance._between_rays` in the same floating-point operations, without
+    its (N, 9, K, 2) temporaries (:func:`flat_reference` is the numpy original)."""
+    n, segments = start.shape[0], start.shape[1]
+    m = known.shape[1]
+    for i in range(n):
+        for k in range(segments):
+            flat = False
+            for j in range(m):
+                if not known_seen[i, j]:
+                    continue
+                r0 = known[i, j, 0] - start[i, k, 0]
+                r1 = known[i, j, 1] - start[i, k, 1]
+                s = r0 * along[i, k, 0] + r1 * along[i, k, 1]
+                if s < -extension or s > length[i, k] + extension:
+                    if abs(r0 * along[i, k, 1] - r1 * along[i, k, 0]) < tolerance:
+                        flat = True
+                        break
+            out[i, k] = flat
+
+
+_flat_kernel = njit(cache=True, nogil=True)(_flat) if njit is not None else None
+
+
+def flat_reference(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
+                   along: np.ndarray, length: np.ndarray, extension: float,
+                   tolerance: float) -> np.ndarray:
+    """The numpy original of :func:`_flat`: (N, S) bool."""
+    rel = known[:, None, :, :] - start[:, :, None, :]  # (N, S, K, 2)
+    s = np.einsum("nkmj,nkj->nkm", rel, along)
+    off = np.abs(rel[..., 0] * along[:, :, None, 1] - rel[..., 1] * along[:, :, None, 0])
+    beyond = (s < -extension) | (s > length[..., None] + extension)
+    return np.any(known_seen[:, None, :] & beyond & (off < tolerance), axis=2)
+
+
+def flat_segments(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
+                  along: np.ndarray, length: np.ndarray, extension: float,
+                  tolerance: float) -> np.ndarray:
+    """(N, S) bool: segment k of robot i continues a flat surface of its known points (see
+    :func:`_flat`); compiled where numba is."""
+    if _flat_kernel is None:  # pragma: no cover - numba missing
+        return flat_reference(known, known_seen, start, along, length, extension, tolerance)
+    f = np.float64
+    out = np.empty(start.shape[:2], dtype=np.bool_)
+    _flat_kernel(np.ascontiguousarray(known, f), np.ascontiguousarray(known_seen, np.bool_),
+                 np.ascontiguousarray(start, f), np.ascontiguousarray(along, f),
+                 np.ascontiguousarray(length, f), float(extension), float(tolerance), out)
+    return out
+
+
 def project_velocity(velocity: np.ndarray, directions: np.ndarray,
                      limits: np.ndarray) -> np.ndarray:
     """The safe velocity nearest to ``velocity``: its projection onto ``{v : v . u_m <= b_m}``.
@@ -636,11 +691,8 @@ class ObstacleAvoidance:
         t = np.clip(np.einsum("nkj,nkj->nk", position[:, None, :] - a, along) / length, 0.0, 1.0)
         on_segment = a + t[..., None] * edge
         # flat: a known hit on the same line, beyond either end of the segment
-        rel = known[:, None, :, :] - a[:, :, None, :]  # (N, 9, K, 2)
-        s = np.einsum("nkmj,nkj->nkm", rel, along)
-        off = np.abs(rel[..., 0] * along[:, :, None, 1] - rel[..., 1] * along[:, :, None, 0])
-        beyond = (s < -cfg.flat_extension) | (s > length[..., None] + cfg.flat_extension)
-        flat = np.any(known_seen[:, None, :] & beyond & (off < cfg.flat_tolerance), axis=2)
+        flat = flat_segments(known, known_seen, a, along, length, cfg.flat_extension,
+                             cfg.flat_tolerance)
         if bounds is not None:
             for axis, column in ((0, 0), (0, 1), (1, 2), (1, 3)):
                 wall = bounds[:, column, None]
