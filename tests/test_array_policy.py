@@ -139,7 +139,10 @@ def test_batched_episodes_are_the_single_env_episodes_of_their_seeds() -> None:
         assert row["policy"] == single["policy"] == "mechanical-pso"
         assert row["success"] == single["success"]
         if seed == seeds[0]:  # ran in arena 0
-            for key in ("search_time", "energy_total", "collisions_total", "path_length"):
+            for key in ("search_time", "energy_total", "collisions_total", "failed"):
                 assert row[key] == single[key], key
         else:
             assert row["time"] == pytest.approx(single["time"], abs=0.5)
+        # the batched env sums np.hypot of each step's motion, the single env np.linalg.norm
+        for robot, length in single["path_length"].items():
+            assert row["path_length"][robot] == pytest.approx(length, rel=1e-9)
