@@ -81,6 +81,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -304,6 +305,87 @@ def _project(queries: np.ndarray, directions: np.ndarray, limits: np.ndarray,
 _project_kernel = njit(cache=True, nogil=True)(_project) if njit is not None else _project
 
 
+def _refute(points: np.ndarray, origins: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+            reach: np.ndarray, radius: np.ndarray, width: float, margin: float,
+            out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out[i, p]``: a ray of robot i (from ``origins[i, r]`` along ``(cos, sin)[i, r]``,
+    free from ``radius[i]`` to ``reach[i, r] - margin``) passed within ``width`` of
+    ``points[i, p]``. The loops of :meth:`ObstacleAvoidance._refuted_reference`, in the
+    same floating-point operations, without its (N, P, R, 2) temporaries."""
+    n, m = points.shape[0], points.shape[1]
+    rays = origins.shape[1]
+    for i in range(n):
+        for k in range(m):
+            hit = False
+            for j in range(rays):
+                w0 = points[i, k, 0] - origins[i, j, 0]
+                w1 = points[i, k, 1] - origins[i, j, 1]
+                along = w0 * cos[i, j] + w1 * sin[i, j]
+                if along > radius[i] and along < reach[i, j] - margin:
+                    if abs(w0 * sin[i, j] - w1 * cos[i, j]) < width:
+                        hit = True
+                        break
+            out[i, k] = hit
+
+
+_refute_kernel = njit(cache=True, nogil=True)(_refute) if njit is not None else None
+
+
+def _flat(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray, along: np.ndarray,
+          length: np.ndarray, extension: float, tolerance: float,
+          out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out[i, k]``: a seen point of ``known[i]`` lies within ``tolerance`` of the line of
+    segment k (from ``start[i, k]`` along the unit ``along[i, k]``, ``length[i, k]`` long),
+    more than ``extension`` beyond either end. The flat-surface test of
+    :meth:`ObstacleAvoidance._between_rays` in the same floating-point operations, without
+    its (N, 9, K, 2) temporaries (:func:`flat_reference` is the numpy original)."""
+    n, segments = start.shape[0], start.shape[1]
+    m = known.shape[1]
+    for i in range(n):
+        for k in range(segments):
+            flat = False
+            for j in range(m):
+                if not known_seen[i, j]:
+                    continue
+                r0 = known[i, j, 0] - start[i, k, 0]
+                r1 = known[i, j, 1] - start[i, k, 1]
+                s = r0 * along[i, k, 0] + r1 * along[i, k, 1]
+                if s < -extension or s > length[i, k] + extension:
+                    if abs(r0 * along[i, k, 1] - r1 * along[i, k, 0]) < tolerance:
+                        flat = True
+                        break
+            out[i, k] = flat
+
+
+_flat_kernel = njit(cache=True, nogil=True)(_flat) if njit is not None else None
+
+
+def flat_reference(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
+                   along: np.ndarray, length: np.ndarray, extension: float,
+                   tolerance: float) -> np.ndarray:
+    """The numpy original of :func:`_flat`: (N, S) bool."""
+    rel = known[:, None, :, :] - start[:, :, None, :]  # (N, S, K, 2)
+    s = np.einsum("nkmj,nkj->nkm", rel, along)
+    off = np.abs(rel[..., 0] * along[:, :, None, 1] - rel[..., 1] * along[:, :, None, 0])
+    beyond = (s < -extension) | (s > length[..., None] + extension)
+    return np.any(known_seen[:, None, :] & beyond & (off < tolerance), axis=2)
+
+
+def flat_segments(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
+                  along: np.ndarray, length: np.ndarray, extension: float,
+                  tolerance: float) -> np.ndarray:
+    """(N, S) bool: segment k of robot i continues a flat surface of its known points (see
+    :func:`_flat`); compiled where numba is."""
+    if _flat_kernel is None:  # pragma: no cover - numba missing
+        return flat_reference(known, known_seen, start, along, length, extension, tolerance)
+    f = np.float64
+    out = np.empty(start.shape[:2], dtype=np.bool_)
+    _flat_kernel(np.ascontiguousarray(known, f), np.ascontiguousarray(known_seen, np.bool_),
+                 np.ascontiguousarray(start, f), np.ascontiguousarray(along, f),
+                 np.ascontiguousarray(length, f), float(extension), float(tolerance), out)
+    return out
+
+
 def project_velocity(velocity: np.ndarray, directions: np.ndarray,
                      limits: np.ndarray) -> np.ndarray:
     """The safe velocity nearest to ``velocity``: its projection onto ``{v : v . u_m <= b_m}``.
@@ -358,10 +440,13 @@ class ObstacleAvoidance:
                  control_dt: float = 0.1,
                  arena_bounds: tuple[float, float, float, float] | None = None) -> None:
         self.config = config
-        # (xmin, xmax, ymin, ymax) of the arena's walls, which the robots know: two hits on one
-        # wall are a flat surface, never a corner between them
-        self.arena_bounds = arena_bounds
         self.n = n_robots
+        # (xmin, xmax, ymin, ymax) of the arena's walls, which the robots know: two hits on one
+        # wall are a flat surface, never a corner between them. One tuple for every robot, or
+        # (n_robots, 4), a row per robot (robots of several arenas); None: no walls known
+        self.bounds: np.ndarray | None = None
+        if arena_bounds is not None:
+            self.set_bounds(np.arange(n_robots), arena_bounds)
         self.body_radius = np.asarray(body_radius, dtype=float)
         self.offsets = np.arange(config.n_sensors) * config.sensor_spacing
         self.memory_steps = max(1, int(round(config.memory / control_dt)))
@@ -375,6 +460,14 @@ class ObstacleAvoidance:
         self.ir_spec = IRSpec(max_range=config.ir_max_range)
         self.free_volts = float(distance_to_volts(np.asarray(config.ir_max_range), self.ir_spec))
         self.reset()
+
+    def set_bounds(self, rows: np.ndarray, bounds: Any) -> None:
+        """The arena walls (xmin, xmax, ymin, ymax) that robots ``rows`` know: one tuple, or a
+        row per robot ((len(rows), 4))."""
+        rows = np.asarray(rows, dtype=int)
+        if self.bounds is None:
+            self.bounds = np.full((self.n, 4), np.nan)
+        self.bounds[rows] = np.broadcast_to(np.asarray(bounds, dtype=float), (rows.size, 4))
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Forget everything (or, with ``rows``, only what those robots remember)."""
@@ -574,7 +667,8 @@ class ObstacleAvoidance:
     def _between_rays(self, position: np.ndarray, hits: np.ndarray, measured: np.ndarray,
                       seen: np.ndarray, gaps: np.ndarray, reach: np.ndarray, angles: np.ndarray,
                       known: np.ndarray, known_seen: np.ndarray, face_corner: np.ndarray,
-                      face_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                      face_ok: np.ndarray, bounds: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """One inferred obstacle point (N, 9, 2) in the 40 degree gap after each ray.
 
         Both rays j and j+1 hit: if other hit points (``known``, (N, K, 2): this
@@ -585,7 +679,8 @@ class ObstacleAvoidance:
         circle over them (Thales): the point of that circle nearest to the robot
         is taken. Only one ray hits, nearer than ``corner_gap``: a surface facing
         it would have reached the other ray too, so it ends between them; the
-        point is put at the hit's range, half-way to the free ray.
+        point is put at the hit's range, half-way to the free ray. Two hits on one arena
+        wall (``bounds`` (N, 4), each robot's xmin, xmax, ymin, ymax) are flat.
         """
         cfg = self.config
         nxt = np.roll(np.arange(hits.shape[1]), -1)
@@ -596,14 +691,11 @@ class ObstacleAvoidance:
         t = np.clip(np.einsum("nkj,nkj->nk", position[:, None, :] - a, along) / length, 0.0, 1.0)
         on_segment = a + t[..., None] * edge
         # flat: a known hit on the same line, beyond either end of the segment
-        rel = known[:, None, :, :] - a[:, :, None, :]  # (N, 9, K, 2)
-        s = np.einsum("nkmj,nkj->nkm", rel, along)
-        off = np.abs(rel[..., 0] * along[:, :, None, 1] - rel[..., 1] * along[:, :, None, 0])
-        beyond = (s < -cfg.flat_extension) | (s > length[..., None] + cfg.flat_extension)
-        flat = np.any(known_seen[:, None, :] & beyond & (off < cfg.flat_tolerance), axis=2)
-        if self.arena_bounds is not None:
-            xmin, xmax, ymin, ymax = self.arena_bounds
-            for axis, wall in ((0, xmin), (0, xmax), (1, ymin), (1, ymax)):
+        flat = flat_segments(known, known_seen, a, along, length, cfg.flat_extension,
+                             cfg.flat_tolerance)
+        if bounds is not None:
+            for axis, column in ((0, 0), (0, 1), (1, 2), (1, 3)):
+                wall = bounds[:, column, None]
                 flat |= (np.abs(a[..., axis] - wall) < cfg.flat_tolerance) & (
                     np.abs(b[..., axis] - wall) < cfg.flat_tolerance)
         middle = 0.5 * (a + b)
@@ -642,6 +734,24 @@ class ObstacleAvoidance:
     def _refuted(self, points: np.ndarray, origins: np.ndarray, angles: np.ndarray,
                  reach: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """(N, P) bool: a ray (from ``origins`` (N, R, 2) at ``angles`` (N, R), free from the
+        body surface to ``reach`` (N, R) from its origin) passed through points (N, P, 2).
+
+        Compiled (:func:`_refute`); :meth:`_refuted_reference` is the numpy original."""
+        if _refute_kernel is None:  # pragma: no cover - numba missing
+            return self._refuted_reference(points, origins, angles, reach, radius)
+        cfg = self.config
+        out = np.empty(points.shape[:2], dtype=np.bool_)
+        f = np.float64
+        _refute_kernel(np.ascontiguousarray(points, f), np.ascontiguousarray(origins, f),
+                       np.ascontiguousarray(np.cos(angles), f),
+                       np.ascontiguousarray(np.sin(angles), f),
+                       np.ascontiguousarray(reach, f), np.ascontiguousarray(radius, f),
+                       float(cfg.refute_width), float(cfg.refute_margin), out)
+        return out
+
+    def _refuted_reference(self, points: np.ndarray, origins: np.ndarray, angles: np.ndarray,
+                           reach: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        """(N, P) bool: a ray (from ``origins`` (N, R, 2) at ``angles`` (N, R), free from the
         body surface to ``reach`` (N, R) from its origin) passed through points (N, P, 2)."""
         cfg = self.config
         e = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (N, R, 2)
@@ -671,7 +781,9 @@ class ObstacleAvoidance:
                                                radius[:, None] + ir)
         between, between_seen = self._between_rays(position, hits, seen & ~floor, seen, ir,
                                                    radius[:, None] + ir, angles, known,
-                                                   known_seen, face_corner, face_ok)
+                                                   known_seen, face_corner, face_ok,
+                                                   None if self.bounds is None
+                                                   else self.bounds[idx])
         slot = self.calls[idx] % self.memory_steps
         self.points[idx, slot] = np.concatenate([hits, between], axis=1)
         self.seen[idx, slot] = np.concatenate([seen, between_seen], axis=1)
@@ -729,8 +841,11 @@ class ObstacleAvoidance:
 
     def safe_velocity(self, idx: np.ndarray, position: np.ndarray, heading: np.ndarray,
                       ir: np.ndarray, neighbours: np.ndarray, desired: np.ndarray,
-                      time: float) -> np.ndarray:
+                      time: float | np.ndarray) -> np.ndarray:
         """The velocity (N, 2) nearest to ``desired`` that is safe; follows walls when blocked.
+
+        ``time`` (s) is the robots' clock: one for all, or (N,), each robot's (robots of
+        several arenas, each arena's episode started at its own time).
 
         Two levels of safety (module docstring): keeping ``stop_gap`` (and backing off inside
         it), or, where that leaves no way forward, ``tight_gap``. When neither makes progress
