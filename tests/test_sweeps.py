@@ -340,8 +340,8 @@ def test_rows_carry_the_code_version_and_a_rerun_by_other_code_says_so(
         f"commit {'0' * 40}" in err
 
 
-def _children(pid: int) -> list[int]:
-    """Pids of the live (not zombie) processes whose parent is ``pid`` (Linux /proc)."""
+def _proc_stats() -> list[tuple[int, list[str]]]:
+    """(pid, the fields of /proc/pid/stat after the command name) of every process (Linux)."""
     found = []
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
@@ -349,10 +349,13 @@ def _children(pid: int) -> list[int]:
                 stat = (entry / "stat").read_text()
             except OSError:
                 continue
-            fields = stat[stat.rfind(")") + 2:].split()
-            if int(fields[1]) == pid and fields[0] != "Z":
-                found.append(int(entry.name))
+            found.append((int(entry.name), stat[stat.rfind(")") + 2:].split()))
     return found
+
+
+def _children(pid: int) -> list[int]:
+    """Pids of the live (not zombie) processes whose parent is ``pid`` (Linux /proc)."""
+    return [p for p, fields in _proc_stats() if int(fields[1]) == pid and fields[0] != "Z"]
 
 
 def _alive(pid: int) -> bool:
@@ -429,17 +432,7 @@ def _free_port(host: str) -> int:
 
 def _session(sid: int) -> list[int]:
     """Pids of the live processes of session ``sid`` (a Ray node started in its own)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            fields = stat[stat.rfind(")") + 2:].split()
-            if int(fields[3]) == sid and fields[0] != "Z":
-                found.append(int(entry.name))
-    return found
+    return [p for p, fields in _proc_stats() if int(fields[3]) == sid and fields[0] != "Z"]
 
 
 def _kill_node(node: subprocess.Popen) -> None:
