@@ -20,7 +20,8 @@ def load(name: str):
 
 
 def test_the_throughput_anchor_is_the_installed_simple_spread() -> None:
-    mpe2 = pytest.importorskip("mpe2")
+    import mpe2  # the bench extra, which the README's test command installs: no silent skip
+
     throughput = load("throughput")
     module = throughput.simple_spread()
     versions = [int(m.name.rpartition("_v")[2]) for m in pkgutil.iter_modules(mpe2.__path__)

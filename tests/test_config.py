@@ -106,7 +106,6 @@ def test_the_batched_env_and_the_vec_envs_take_a_config() -> None:
 
 
 def test_the_training_config_builds_its_env_config() -> None:
-    pytest.importorskip("stable_baselines3")
     from swarmsearch_env.training import TrainConfig, make_eval_env
 
     cfg = TrainConfig(scenario="random", n_robots=3, max_time=20.0, layout_field="mixed")

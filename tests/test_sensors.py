@@ -336,7 +336,6 @@ def test_irsensors_rebuilds_buffers_for_new_geometry() -> None:
 # ----------------------------------------------------------------------------- many arenas
 
 ARENA_BOUNDS = (0.0, 3.0, 0.0, 3.0)
-needs_numba = pytest.mark.skipif(sensors._arenas_kernel is None, reason="numba not installed")
 
 
 def _random_boxes(rng: np.random.Generator, n: int) -> list[np.ndarray]:
@@ -386,7 +385,6 @@ def _per_arena_reference(geoms: list[StaticGeometry], first: np.ndarray, poses: 
     return np.concatenate(out)
 
 
-@needs_numba
 def test_read_arenas_equals_per_arena_read() -> None:
     rng = np.random.default_rng(21)
     sizes = [8, 8, 1, 0, 12, 5, 8]  # unequal, one robot alone, one empty arena
@@ -525,7 +523,6 @@ def test_read_arenas_noise_reproducible_and_within_range() -> None:
     assert g.random() == np.random.default_rng(1).random()
 
 
-@needs_numba
 def test_numpy_fallback_equals_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     geoms, first, poses, radii, mount = _arena_scene(np.random.default_rng(4), [8, 3, 8, 6])
     geometry = ArenaGeometry.from_geometries(geoms)
@@ -670,7 +667,6 @@ def test_laser_noise_is_seeded_and_stays_in_range() -> None:
     assert 0.02 < np.std(a - clean) < 0.08
 
 
-@needs_numba
 def test_laser_kernel_equals_the_numpy_reference_across_arenas(monkeypatch) -> None:
     rng = np.random.default_rng(5)
     geoms = [StaticGeometry.from_polygons(_random_boxes(rng, 4), ARENA_BOUNDS) for _ in range(3)]

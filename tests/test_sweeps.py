@@ -112,17 +112,22 @@ def test_a_truncated_results_file_is_completed_exactly(tmp_path: Path) -> None:
     assert len(cut.read_text().splitlines()) == 12
 
 
+def _start_sweep(spec_path: Path, out: Path) -> subprocess.Popen:
+    """``swarmsearch sweep SPEC --out OUT --workers 2`` in its own process session."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    return subprocess.Popen(
+        [sys.executable, "-m", "swarmsearch_env.cli", "sweep", str(spec_path), "--out",
+         str(out), "--workers", "2"], env=env, start_new_session=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def test_a_sweep_killed_half_way_resumes_to_the_full_set(tmp_path: Path) -> None:
     d = spec_dict(seeds=6)
     d["policy_params"] = {STILL: {"delay": 0.004}}
     spec_path = tmp_path / "spec.yaml"
     spec_path.write_text(yaml.safe_dump(d))
     out = tmp_path / "r.jsonl"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarmsearch_env.cli", "sweep", str(spec_path), "--out",
-         str(out), "--workers", "2"], env=env, start_new_session=True,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = _start_sweep(spec_path, out)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
@@ -254,7 +259,8 @@ def test_the_report_shows_lines_that_coincide_and_counts_the_robots_that_did_fai
 
 
 def test_ray_backend_gives_the_same_rows_as_local(tmp_path: Path) -> None:
-    ray = pytest.importorskip("ray")
+    import ray  # the ray extra, which the README's test command installs
+
     d = spec_dict(seeds=2, max_time=8.0)
     d["grid"] = {**d["grid"], "policy": ["random-walk"], "n_robots": [3]}
     spec = sweep_spec_from_dict(d)
@@ -373,11 +379,7 @@ def test_killing_the_sweep_process_ends_its_workers(tmp_path: Path) -> None:
     spec_path = tmp_path / "spec.yaml"
     spec_path.write_text(yaml.safe_dump(d))
     out = tmp_path / "r.jsonl"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarmsearch_env.cli", "sweep", str(spec_path), "--out",
-         str(out), "--workers", "2"], env=env, start_new_session=True,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = _start_sweep(spec_path, out)
     workers: list[int] = []
     try:
         deadline = time.monotonic() + 90
@@ -462,10 +464,12 @@ def ray_cluster() -> Any:
     """
     import tempfile
 
-    pytest.importorskip("ray")
+    import ray  # noqa: F401  (the ray extra; its command line tool is beside python)
+
     ray_cli = Path(sys.executable).with_name("ray")
-    if not sys.platform.startswith("linux") or not ray_cli.exists():
-        pytest.skip("needs Linux (127.0.0.2, /proc) and the ray command beside python")
+    if not sys.platform.startswith("linux"):
+        pytest.skip("needs Linux: 127.0.0.2 and 127.0.0.3 as two machines, /proc to kill a node")
+    assert ray_cli.exists(), f"the ray extra installs its command beside python: {ray_cli}"
     folder = tempfile.mkdtemp(prefix="ssray-")  # short: Ray's socket paths lie under it
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["RAY_USAGE_STATS_ENABLED"] = "0"

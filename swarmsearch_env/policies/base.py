@@ -209,6 +209,17 @@ Sample = Callable[[np.random.Generator, int], np.ndarray]
 SeedArg = int | Sequence[int | None] | None
 
 
+def leg_directions(u: np.ndarray) -> np.ndarray:
+    """(n, 2) unit vectors at angles 2 pi u: the directions of random-walk legs."""
+    angle = 2.0 * np.pi * u
+    return np.column_stack([np.cos(angle), np.sin(angle)])
+
+
+def exponential_legs(u: np.ndarray, mean: float, max_leg: float) -> np.ndarray:
+    """(n,) leg lengths, exponential of ``mean`` (inverse CDF at u), at most ``max_leg``."""
+    return np.minimum(-mean * np.log1p(-u), max_leg)
+
+
 class SwarmPolicy(Policy):
     """Base of the hand-written policies: state arrays, avoidance, limits, body-frame commands.
 

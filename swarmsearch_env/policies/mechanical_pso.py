@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import MotionConfig, ObservationBatch, WaypointPolicy
+from .base import MotionConfig, ObservationBatch, WaypointPolicy, exponential_legs, leg_directions
 from .position_control import limit_speed
 
 INTEGRATORS = ("euler", "semi-implicit")
@@ -299,6 +299,7 @@ class MechanicalPSOPolicy(WaypointPolicy):
         explore = leader_exploration(self.draw(idx, uniform_pairs), batch, cfg.explore_radius,
                                      self.period)
         wander = self.draw(idx, uniform_pairs)
+        walking = None  # (n,) the stagnating robots on legs, with stagnation_walk="walk"
         if cfg.stagnation_time is not None:
             # stagnating robots search on their own: no pull, a large random force
             leader = batch.self_best_value <= batch.swarm_best_value  # explores anyway
@@ -307,7 +308,9 @@ class MechanicalPSOPolicy(WaypointPolicy):
             r = np.where(stuck[None, :, None], 0.0, r)
             explore = np.where(stuck[:, None], cfg.stagnation_radius / self.period**2 * wander,
                                explore)
-            walking = self.leg_walk(batch, stuck) if cfg.stagnation_walk == "walk" else None
+            if cfg.stagnation_walk == "walk":
+                walking = stuck
+                self.leg_walk(batch, stuck)
         xdot = self.pso_velocity[idx]
         if cfg.velocity_source == "measured":
             # the robot is the particle: its velocity is what it did over the last segment
@@ -323,7 +326,7 @@ class MechanicalPSOPolicy(WaypointPolicy):
             max_accel=cfg.max_accel, max_speed=cfg.max_speed,
             extra_force=self.mass[idx, None] * explore, r3=r3, damped_velocity=damped,
         )
-        if cfg.stagnation_time is not None and walking is not None:
+        if walking is not None:
             # a walking robot's particle follows its leg at the speed cap
             leg_velocity = cfg.max_speed * self.leg_direction[idx]
             x_next = np.where(walking[:, None], x + leg_velocity * self.period, x_next)
@@ -332,18 +335,17 @@ class MechanicalPSOPolicy(WaypointPolicy):
         self.pso_velocity[idx] = xdot_next
         return x_next
 
-    def leg_walk(self, batch: ObservationBatch, stuck: np.ndarray) -> np.ndarray:
-        """(n,) bool: the stagnating robots, each on a straight leg (a new one where due)."""
+    def leg_walk(self, batch: ObservationBatch, stuck: np.ndarray) -> None:
+        """Put the stagnating robots ``stuck`` (n,) each on a straight leg (a new one where
+        due), as the random walk's legs with mean ``stagnation_leg``, at most 3 m."""
         idx, cfg = batch.index, self.config
         draws = self.draw(idx, lambda g, n: g.random((2, n)), axis=1)  # each robot its own
         blocked = self.avoidance.blocked[idx]
         new_leg = stuck & ((self.leg_left[idx] <= 0.0) | blocked)
-        angle = 2.0 * np.pi * draws[0]
-        fresh = np.column_stack([np.cos(angle), np.sin(angle)])
-        length = np.minimum(-cfg.stagnation_leg * np.log1p(-draws[1]), 3.0)
+        fresh = leg_directions(draws[0])
+        length = exponential_legs(draws[1], cfg.stagnation_leg, 3.0)
         self.leg_direction[idx] = np.where(new_leg[:, None], fresh, self.leg_direction[idx])
         self.leg_left[idx] = np.where(new_leg, length, self.leg_left[idx])
         self.leg_left[idx] = np.where(stuck, self.leg_left[idx] - cfg.max_speed * self.period,
                                       0.0)
         self.walking[idx] = stuck
-        return stuck

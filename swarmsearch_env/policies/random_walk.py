@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import MotionConfig, ObservationBatch, SwarmPolicy
+from .base import MotionConfig, ObservationBatch, SwarmPolicy, exponential_legs, leg_directions
 
 LEG_DISTRIBUTIONS = ("exponential", "levy")
 
@@ -56,9 +56,8 @@ class RandomWalkPolicy(SwarmPolicy):
         cfg = self.config
         if cfg.legs == "levy":  # inverse CDF of the Pareto law with exponent mu
             length = cfg.min_leg * (1.0 - u) ** (-1.0 / (cfg.levy_mu - 1.0))
-        else:
-            length = -cfg.mean_leg * np.log1p(-u)
-        return np.minimum(length, cfg.max_leg)
+            return np.minimum(length, cfg.max_leg)
+        return exponential_legs(u, cfg.mean_leg, cfg.max_leg)
 
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
         idx, cfg = batch.index, self.config
@@ -66,8 +65,7 @@ class RandomWalkPolicy(SwarmPolicy):
         blocked = self.avoidance.blocked[idx]
         self.blocked_time[idx] = np.where(blocked, self.blocked_time[idx] + self.control_dt, 0.0)
         new_leg = (self.remaining[idx] <= 0.0) | (self.blocked_time[idx] >= cfg.turn_after)
-        angle = 2.0 * np.pi * draws[0]
-        fresh = np.column_stack([np.cos(angle), np.sin(angle)])
+        fresh = leg_directions(draws[0])
         self.direction[idx] = np.where(new_leg[:, None], fresh, self.direction[idx])
         self.remaining[idx] = np.where(new_leg, self._leg_lengths(draws[1]), self.remaining[idx])
         self.blocked_time[idx] = np.where(new_leg, 0.0, self.blocked_time[idx])
