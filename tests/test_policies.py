@@ -524,3 +524,8 @@ def test_bad_stagnation_options_are_refused() -> None:
         make_policy("mechanical-pso", env, stagnation_walk="run")
     with pytest.raises(ValueError, match="stagnation_leg"):
         make_policy("mechanical-pso", env, stagnation_leg=0.0)
+    with pytest.raises(ValueError, match="stagnation_time"):
+        make_policy("mechanical-pso", env, stagnation_time=-1.0)
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="stagnation_tolerance"):
+            make_policy("mechanical-pso", env, stagnation_tolerance=bad)

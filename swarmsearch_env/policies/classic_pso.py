@@ -51,7 +51,9 @@ class ClassicPSOConfig(MotionConfig):
     random_per_dimension: bool = True
     initial_step: float = 0.0  # m, initial |Delta x| drawn uniformly up to this
     explore_radius: float = 0.3  # m, the leader's random step (as in mechanical PSO); 0 = off
-    stagnation_time: float | None = 20.0  # s, as in mechanical PSO (None = never)
+    # s (None = never); every improvement counts and robots get a random force (mechanical
+    # PSO: 10 s, a 5 % tolerance and straight legs)
+    stagnation_time: float | None = 20.0
     stagnation_radius: float = 1.0  # m, random step of a stagnating particle, per axis
     tracking_gain: float = 2.0  # 1/s
     max_accel: float | None = None  # no acceleration cap: nothing in classic PSO knows one

@@ -232,6 +232,11 @@ class MechanicalPSOPolicy(WaypointPolicy):
                              f"got {config.stagnation_walk!r}")
         if not config.stagnation_leg > 0.0:
             raise ValueError(f"stagnation_leg must be > 0 m, got {config.stagnation_leg}")
+        if config.stagnation_time is not None and not config.stagnation_time > 0.0:
+            raise ValueError(f"stagnation_time must be None or > 0 s, got {config.stagnation_time}")
+        if not 0.0 <= config.stagnation_tolerance < 1.0:
+            raise ValueError("stagnation_tolerance must be in [0, 1) (a share of the swarm "
+                             f"best), got {config.stagnation_tolerance}")
         if not 0.0 <= config.inertia_random <= 1.0:
             raise ValueError(f"inertia_random must be in [0, 1], got {config.inertia_random}")
         if config.max_accel is None:
