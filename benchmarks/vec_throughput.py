@@ -2,12 +2,12 @@
 
     PYTHONPATH=. python benchmarks/vec_throughput.py [--arenas 64] [--robots 8] [--profile]
 
-BatchedVecEnv (what ``make_vec_env`` gives, all arenas in one batched env) and
-SwarmVecEnv (one SwarmSearchEnv per arena): ``--arenas`` paper-arena arenas of
-``--robots`` robots in one process. VMAS: its ``navigation`` scenario with as
-many agents and envs, on CPU with one torch thread, measured in the same run.
+SwarmVecEnv (what ``make_vec_env`` gives, the view of one core stepping all arenas):
+``--arenas`` paper-arena arenas of ``--robots`` robots in one process. VMAS: its
+``navigation`` scenario with as many agents and envs, on CPU with one torch thread,
+measured in the same run.
 Actions are drawn before the clock starts, so the figures are of stepping
-alone. ``--profile`` prints where BatchedVecEnv's time goes (cProfile, by own
+alone. ``--profile`` prints where the VecEnv's time goes (cProfile, by own
 time).
 
 The VMAS anchor needs the bench extra (``pip install -e ".[bench]"`` in the
@@ -29,11 +29,11 @@ import time
 import numpy as np
 
 
-def swarm_rate(arenas: int, robots: int, steps: int, repeats: int, batched: bool = True) -> float:
+def swarm_rate(arenas: int, robots: int, steps: int, repeats: int) -> float:
     """Agent-steps per second of our VecEnv with random actions (median of repeats)."""
     from swarmsearch_env.vector import make_vec_env
 
-    venv = make_vec_env("paper-arena", arenas, seed=0, n_robots=robots, batched=batched)
+    venv = make_vec_env("paper-arena", arenas, seed=0, n_robots=robots)
     venv.reset()
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (steps, venv.num_envs, 3)).astype(np.float32)
@@ -133,7 +133,6 @@ def main() -> int:
             return 2
 
     ours = swarm_rate(args.arenas, args.robots, 4 * args.steps, args.repeats)
-    per_arena = swarm_rate(args.arenas, args.robots, args.steps, args.repeats, batched=False)
     theirs = None
     if not args.no_anchor:
         try:
@@ -145,21 +144,18 @@ def main() -> int:
     bare = single_env_step_ms(args.robots, 500)
     result = {
         "arenas": args.arenas, "robots": args.robots,
-        "batched_vec_env_agent_steps_per_s": round(ours),
-        "swarm_vec_env_agent_steps_per_s": round(per_arena),
+        "vec_env_agent_steps_per_s": round(ours),
         "vmas_navigation_agent_steps_per_s": None if theirs is None else round(theirs),
         "ratio": None if theirs is None else round(ours / theirs, 3),
-        "target_ratio": 2.0,
+        "target_ratio": 3.0,
         "bare_env_ms_per_step": round(bare, 3),
         "bare_env_agent_steps_per_s": round(args.robots * 1e3 / bare),
     }
-    print(f"BatchedVecEnv {args.arenas} arenas x {args.robots} robots: {ours:10.0f} agent-steps/s")
-    print(f"SwarmVecEnv   {args.arenas} arenas x {args.robots} robots: {per_arena:10.0f} "
-          "agent-steps/s (one env per arena)")
+    print(f"SwarmVecEnv {args.arenas} arenas x {args.robots} robots: {ours:10.0f} agent-steps/s")
     if theirs is not None:
         print(f"VMAS navigation {args.arenas} envs x {args.robots} agents:  {theirs:10.0f} "
               "agent-steps/s (CPU, 1 thread)")
-        print(f"ratio {ours / theirs:.2f} (target 2.0)")
+        print(f"ratio {ours / theirs:.2f} (target 3.0)")
     print(f"one bare env: {bare:.3f} ms per step ({args.robots * 1e3 / bare:.0f} agent-steps/s)")
     print(json.dumps(result))
     if args.profile:

@@ -11,8 +11,8 @@ learned policies.
     >>> batch = swarmsearch_env.batched_env("paper-arena", n_arenas=64)  # arrays, many arenas
 """
 
-from .batched import BatchedSwarmSearch, batched_env
 from .config import EnvConfig, RewardWeights
+from .core import SwarmCore, arena_stream, batched_env
 from .env import SwarmSearchEnv, env, observation_layout, parallel_env, raw_env
 from .robotino import ROBOTINO2, ROBOTINO3, RobotinoParams, make_params
 from .scenario import Scenario, ScenarioError, get_scenario, list_scenarios, load_scenario
@@ -20,7 +20,8 @@ from .scenario import Scenario, ScenarioError, get_scenario, list_scenarios, loa
 __version__ = "0.1.0"
 
 __all__ = [
-    "BatchedSwarmSearch",
+    "SwarmCore",
+    "arena_stream",
     "EnvConfig",
     "ROBOTINO2",
     "ROBOTINO3",

@@ -144,7 +144,6 @@ def run_batched_episodes(
     n_arenas: int = 16,
     preset: str | None = None,
     policy_params: Mapping[str, Any] | None = None,
-    noise_seed: int = 0,
     on_episode: Callable[[dict[str, Any]], None] | None = None,
     **options: Any,
 ) -> list[dict[str, Any]]:
@@ -155,14 +154,14 @@ def run_batched_episodes(
     them; ``options`` are the env's (:class:`~swarmsearch_env.config.EnvConfig` fields, e.g.
     ``max_time``, or ``config=``). Each row has the keys of :func:`run_episode`'s metrics
     (``wall_time``: while the episode ran, beside the others). An episode's seed seeds its
-    policy and its arena's own stream (layout, fault plan) as ``run_episode(env, policy,
-    seed)`` seeds the single env and the policy, so that without step noise (localisation,
-    fitness or IR noise, packet loss: the batch's one stream, seeded by ``noise_seed``) an
-    episode is that of the single env: bit for bit in arena 0, to the rounding of the
-    arenas' offsets in the shared Space in the others (which contacts can grow).
+    policy and its arena's own stream (layout, fault plan, every step's noise) as
+    ``run_episode(env, policy, seed)`` seeds the single env and the policy, so an episode
+    is that of the single env: bit for bit in arena 0, and in the others to the rounding
+    of the arenas' offsets in the shared Space (which contacts can grow); it does not
+    depend on ``n_arenas`` beyond that, nor on the other episodes.
     ``on_episode`` is called with each row as its episode ends.
     """
-    from .batched import batched_env
+    from .core import batched_env
     from .policies import make_array_policy
 
     seeds = [int(s) for s in seeds]
@@ -174,7 +173,7 @@ def run_batched_episodes(
     results: list[dict[str, Any] | None] = [None] * len(seeds)
     running = np.full(A, -1)  # the episode (index into seeds) each arena runs
     started = np.zeros(A)
-    batch.reset(seed=noise_seed)
+    batch.reset(seed=0)  # every arena is restarted with its episode's seed below
     obs = np.zeros((A, batch.n_robots, batch.obs_size), np.float32)
     queue = iter(range(len(seeds)))
 
@@ -195,7 +194,7 @@ def run_batched_episodes(
         ended = np.flatnonzero(done & (running >= 0)).tolist()
         for a in ended:
             k = int(running[a])
-            row = {**batch.episode_metrics(a), "real_robots": {}, "real_time_overruns": 0,
+            row = {**batch.episode_metrics(a),
                    "seed": seeds[k], "policy": name,
                    "wall_time": time.perf_counter() - started[a]}
             results[k] = row

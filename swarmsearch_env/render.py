@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -22,7 +23,7 @@ from PIL import Image, ImageDraw, ImageFont
 from .scenario import Scenario
 
 if TYPE_CHECKING:
-    from .env import SwarmSearchEnv
+    from .core import SwarmCore
 
 BACKGROUND = (250, 250, 247)
 WALL = (60, 60, 60)
@@ -76,6 +77,40 @@ def _darker(color: tuple[int, int, int]) -> tuple[int, int, int]:
     return tuple(int(c * 0.7) for c in color)  # type: ignore[return-value]
 
 
+@dataclass(frozen=True)
+class ArenaSnapshot:
+    """What a frame shows of one arena: its layout, robots, IR readings, target and time."""
+
+    scenario: Scenario
+    names: list[str]
+    poses: np.ndarray  # (N, 3) arena frame
+    body_radius: np.ndarray  # (N,) m
+    trail: Any  # (T, N, 3) recent poses, oldest first
+    failed: np.ndarray  # (N,) bool, dropped out
+    target: np.ndarray  # (2,)
+    ir: np.ndarray  # (N, 9) the last IR distances, m
+    ir_offsets: np.ndarray  # (9,) the sensors' angles in the body frame
+    ir_range: float  # m, what "nothing seen" reads
+    time: float  # s
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def of(cls, core: SwarmCore, a: int = 0, trail: Any = None) -> ArenaSnapshot:
+        """Arena ``a`` of ``core`` now; ``trail`` its recent poses (default: none)."""
+        rows = slice(int(core.world.arena_first[a]), int(core.world.arena_first[a + 1]))
+        poses = core.world.poses[rows].copy()
+        return cls(scenario=core.scenarios[a], names=list(core.names), poses=poses,
+                   body_radius=core.world.body_radius[rows], trail=(
+                       [poses] if trail is None or len(trail) == 0 else trail),
+                   failed=core.dropped[a].copy(), target=core.fields[a].target,
+                   ir=core.last_ir[a], ir_offsets=core.ir.offsets,
+                   ir_range=core.ir_spec.max_range,
+                   time=float(core.steps[a] * core.control_dt))
+
+
 class Renderer:
     """Turns the env's state into H x W x 3 uint8 frames."""
 
@@ -123,15 +158,16 @@ class Renderer:
             draw.polygon(pts, fill=OBSTACLE, outline=WALL)
         return image
 
-    def draw(self, env: SwarmSearchEnv) -> np.ndarray:
+    def draw(self, env: ArenaSnapshot) -> np.ndarray:
+        """One frame (H, W, 3) uint8 of one arena as ``env`` (an :class:`ArenaSnapshot`) has it."""
         image = self._background.copy()
         overlay = Image.new("RGBA", image.size, (0, 0, 0, 0))
         odraw = ImageDraw.Draw(overlay)
-        world = env.world
-        poses = world.poses
+        world = env
+        poses = env.poses
         trail = np.asarray(env.trail[-600:])[:, :, :2]  # last minute of motion
         kinds = [r.kind for r in env.scenario.robots]
-        failed = env.faults.dropped
+        failed = env.failed
         for i in range(env.n_robots):
             pts = [tuple(p) for p in self.to_px(trail[:, i])]
             if len(pts) > 1:
@@ -140,7 +176,7 @@ class Renderer:
         draw = ImageDraw.Draw(image)
 
         # target: a pentagon, as in the paper's figures
-        t = env.field.target
+        t = env.target
         radius = 0.06
         star = [t + radius * np.array([math.cos(a), math.sin(a)])
                 for a in np.pi / 2 + np.arange(5) * 2 * np.pi / 5]
@@ -150,8 +186,8 @@ class Renderer:
         draw.ellipse([ring[0, 0], ring[1, 1], ring[1, 0], ring[0, 1]], outline=TARGET, width=1)
 
         # IR rays: from the body surface to the measured distance
-        ir = env._last_ir
-        offsets = env.ir.offsets
+        ir = env.ir
+        offsets = env.ir_offsets
         for i in range(env.n_robots):
             x, y, phi = poses[i]
             r = world.body_radius[i]
@@ -160,7 +196,7 @@ class Renderer:
             start = np.array([x, y]) + r * d
             end = start + ir[i][:, None] * d
             for a, b, dist in zip(self.to_px(start), self.to_px(end), ir[i], strict=True):
-                if dist < env.ir_spec.max_range - 1e-6:
+                if dist < env.ir_range - 1e-6:
                     draw.line([tuple(a), tuple(b)], fill=IR_RAY, width=1)
 
         bodies = []
@@ -183,7 +219,7 @@ class Renderer:
         taken = bodies + self._obstacle_boxes  # labels avoid bodies, obstacles, other labels
         self.label_boxes = []
         for i in range(env.n_robots):
-            label = env.possible_agents[i].split("_")[-1]
+            label = env.names[i].split("_")[-1]
             box = self._label_box(draw, label, bodies[i], taken)
             draw.text((box[0], box[1]), label, fill=_darker(robot_color(i)), font=self.font,
                       anchor="lt")

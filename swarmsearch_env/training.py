@@ -3,7 +3,7 @@
     swarmsearch train --algo ppo --scenario random --timesteps 2000000 --out runs/ppo
 
 One shared network for every robot (parameter sharing) is trained on a
-:class:`~swarmsearch_env.vector.BatchedVecEnv` (``--arenas`` arenas stepped as
+:class:`~swarmsearch_env.vector.SwarmVecEnv` (``--arenas`` arenas stepped as
 one batched env, every robot a slot) under ``VecMonitor`` and reward
 normalisation (``VecNormalize``, rewards only: the saved model needs nothing
 else to act). Time steps count robot steps
@@ -54,7 +54,7 @@ from .config import EnvConfig, RewardWeights
 from .env import SwarmSearchEnv
 from .experiments import run_episode
 from .scenario import LAYOUT_FIELDS
-from .vector import BatchedVecEnv, SwarmVecEnv, make_vec_env
+from .vector import make_vec_env
 
 EVAL_SEED_BASE = 1_000_000  # evaluation seeds and layout seeds start here, away from training's
 
@@ -115,15 +115,14 @@ class TrainConfig:
 def make_training_env(config: TrainConfig) -> Any:
     """The training VecEnv of ``config`` (seeded; "random" draws a layout every reset)."""
     env_config = config.env_config()
-    venv: BatchedVecEnv | SwarmVecEnv = make_vec_env(
+    venv = make_vec_env(
         config.scenario, config.arenas, seed=config.seed, config=env_config,
         layout_pool=config.layout_pool if env_config.randomize_layout else 0)
     if not config.shield:
         return venv
     from .policies.sb3 import shielded_vec_env
 
-    template = venv.template if isinstance(venv, BatchedVecEnv) else venv.envs[0]
-    return shielded_vec_env(venv, template)
+    return shielded_vec_env(venv)
 
 
 def make_eval_env(scenario: str, index: int, n_robots: int, max_time: float,

@@ -1,9 +1,11 @@
 """Vectorised views of the swarm search env for learning: SB3 ``VecEnv``, SuperSuit, Gymnasium.
 
-:class:`SwarmVecEnv` runs many arenas in one process; every robot of every
-arena is one slot of a stable-baselines3 ``VecEnv``, so one policy drives all
-robots (parameter sharing). Slot ``j * n_robots + i`` is robot ``i`` of arena
-``j``. What it does that a generic PettingZoo-to-VecEnv route does not:
+:class:`SwarmVecEnv` is the SB3 view of the simulation core
+(:class:`~swarmsearch_env.core.SwarmCore`): its arenas are stepped together, in one core
+step, and every robot of every arena is one slot of a stable-baselines3 ``VecEnv``, so one
+policy drives all robots (parameter sharing). Slot ``j * n_robots + i`` is robot ``i`` of
+arena ``j``. Build it with :func:`make_vec_env`. What it does that a generic
+PettingZoo-to-VecEnv route does not:
 
 - Dropped-out robots are masked, not a crash: from the step a robot fails its
   slot reports a zero observation and zero reward, ``info["active"] = False``,
@@ -16,8 +18,9 @@ robots (parameter sharing). Slot ``j * n_robots + i`` is robot ``i`` of arena
   False when the target is found or every robot failed), ``info["is_success"]``
   and the env's episode metrics as ``info["metrics"]`` (not ``"episode"``, which
   ``VecMonitor`` writes).
-- Seeding: ``seed(s)`` gives arena ``j`` the seed ``s + j`` at the next reset;
-  later resets continue each arena's own random stream, so a run is repeatable.
+- Seeding: ``seed(s)`` gives arena ``j`` the stream ``arena_stream(s, j)`` at the next
+  reset (:func:`~swarmsearch_env.core.arena_stream`, the same whatever the number of
+  arenas); later resets continue each arena's own stream, so a run is repeatable.
   With ``randomize_layout``, a drawn layout that cannot be built is skipped; a
   :class:`LayoutPool` saves most of the cost of building layouts.
 
@@ -36,7 +39,8 @@ use it, and :class:`SingleRobotEnv` a single-robot Gymnasium env
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections import deque
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium
@@ -56,16 +60,19 @@ except ImportError as exc:
     raise missing_extra("swarmsearch_env.vector (the VecEnvs and the single-robot Gymnasium "
                         "env swarmsearch/SingleRobotSearch-v0)", exc) from exc
 
-from .batched import LAYOUT_RETRIES, BatchedSwarmSearch, draw_random_layout
 from .config import EnvConfig, split_options
-from .env import SwarmSearchEnv, action_array
-from .scenario import Scenario, ScenarioError
+from .core import SwarmCore, action_array, draw_random_layout, resolve_scenario
+from .env import SwarmSearchEnv
+from .render import ArenaSnapshot, Renderer
+from .scenario import Scenario
 
-EnvSource = SwarmSearchEnv | Callable[[], SwarmSearchEnv]
+TRAIL_STEPS = 600  # poses of each arena kept for the frames' trails (a minute at 10 Hz)
 
 
-def action_limits(env: SwarmSearchEnv) -> np.ndarray:
-    """Elementwise largest action bound over the env's robots, shape (3,)."""
+def action_limits(env: Any) -> np.ndarray:
+    """Elementwise largest action bound over the robots of a core or env, shape (3,)."""
+    if isinstance(env, SwarmCore):
+        return env.high.max(axis=0).astype(np.float32)
     return np.max([env.action_space(a).high for a in env.possible_agents], axis=0)
 
 
@@ -129,199 +136,38 @@ class LayoutPool:
 
 
 class SwarmVecEnv(VecEnv):
-    """Many arenas in one process as one SB3 ``VecEnv``; each robot is a slot (see module doc).
+    """The SB3 ``VecEnv`` view of a :class:`~swarmsearch_env.core.SwarmCore`: A arenas, every
+    robot a slot (see the module docstring); all arenas are stepped in one core step.
 
-    With a ``layout_pool``, each arena is reset on a layout drawn from it (the arenas must
-    not also ``randomize_layout``).
+    Args:
+        core: the core (its arenas, scenario and options).
+        normalize_actions: the policy acts in ``[-1, 1]^3`` (see :func:`scale_actions`).
+        render_mode: None or "rgb_array": :meth:`get_images` draws one frame per arena.
+        render_size: pixels of a frame.
     """
 
-    def __init__(self, envs: Sequence[EnvSource], *, normalize_actions: bool = True,
-                 layout_pool: LayoutPool | None = None) -> None:
-        if not envs:
-            raise ValueError("SwarmVecEnv needs at least one env")
-        self.envs: list[SwarmSearchEnv] = [e if isinstance(e, SwarmSearchEnv) else e()
-                                           for e in envs]
-        if layout_pool is not None and any(e.randomize_layout for e in self.envs):
-            raise ValueError("use a layout_pool or randomize_layout, not both")
-        self.layout_pool = layout_pool
-        first = self.envs[0]
-        self.n_arenas = len(self.envs)
-        self.n_robots = first.n_robots
-        self.obs_size = first.obs_size
-        for j, env in enumerate(self.envs):
-            if env.n_robots != self.n_robots or env.obs_size != self.obs_size:
-                raise ValueError(
-                    f"every arena needs the same robots and observations: arena {j} has "
-                    f"{env.n_robots} robots, obs size {env.obs_size}; arena 0 has "
-                    f"{self.n_robots}, {self.obs_size}")
+    def __init__(self, core: SwarmCore, *, normalize_actions: bool = True,
+                 render_mode: str | None = None, render_size: int = 480) -> None:
+        if not isinstance(core, SwarmCore):
+            raise ValueError(f"SwarmVecEnv steps a SwarmCore (see make_vec_env), got {core!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.core = core
+        self.n_arenas = core.n_arenas
+        self.n_robots = core.n_robots
+        self.obs_size = core.obs_size
         self.normalize_actions = normalize_actions
-        self.limits = np.max([action_limits(e) for e in self.envs], axis=0)
+        self.limits = action_limits(core)
         if normalize_actions:
             action_space = unit_action_space()
         else:
             action_space = gymnasium.spaces.Box(-self.limits, self.limits, dtype=np.float32)
-        observation_space = first.observation_space(first.possible_agents[0])
-        num_envs = self.n_arenas * self.n_robots
-        super().__init__(num_envs, observation_space, action_space)
-        self.active = np.ones(num_envs, dtype=bool)
-        self._obs = np.zeros((num_envs, self.obs_size), dtype=np.float32)
-        self._actions = np.zeros((num_envs, 3), dtype=np.float32)
-        self._zero_obs = np.zeros(self.obs_size, dtype=np.float32)
-
-    # ------------------------------------------------------------ slots and arenas
-    def arena_of(self, slot: int) -> int:
-        """The arena that slot ``slot`` belongs to."""
-        return slot // self.n_robots
-
-    def _arena_slots(self, j: int) -> range:
-        return range(j * self.n_robots, (j + 1) * self.n_robots)
-
-    def _arenas(self, indices: VecEnvIndices) -> list[int]:
-        """The arenas of some slots, each once, in order."""
-        arenas: list[int] = []
-        for slot in self._get_indices(indices):
-            j = self.arena_of(slot)
-            if j not in arenas:
-                arenas.append(j)
-        return arenas
-
-    def _fill(self, j: int, obs: dict[str, np.ndarray]) -> None:
-        env, first = self.envs[j], j * self.n_robots
-        zero = self._zero_obs
-        self._obs[first:first + self.n_robots] = [obs.get(a, zero) for a in env.possible_agents]
-        self.active[first:first + self.n_robots] = env.alive
-
-    def _reset_arena(self, j: int) -> None:
-        env = self.envs[j]
-        first = j * self.n_robots
-        options = self._options[first] or None
-        seed = self._seeds[first]
-        if self.layout_pool is not None:
-            env.scenario = self.layout_pool.draw()  # what the env's randomize_layout does
-        for attempt in range(LAYOUT_RETRIES + 1):
-            try:
-                obs, infos = env.reset(seed=seed, options=options)
-                break
-            except ScenarioError:
-                # a random layout that does not fit: the env's stream has moved on, so the
-                # next reset draws another (still repeatable); a fixed scenario fails again
-                if not env.randomize_layout or attempt == LAYOUT_RETRIES:
-                    raise
-                seed = None
-        self._fill(j, obs)
-        for i, agent in enumerate(env.possible_agents):
-            self.reset_infos[first + i] = _clean_info(infos.get(agent, {}))
-
-    # ------------------------------------------------------------ VecEnv API
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seed arena ``j`` with ``seed + j`` at the next reset (one seed per slot returned)."""
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._seeds = [seed + self.arena_of(s) for s in range(self.num_envs)]
-        return self._seeds
-
-    def reset(self) -> VecEnvObs:
-        for j in range(self.n_arenas):
-            self._reset_arena(j)
-        self._reset_seeds()
-        self._reset_options()
-        return self._obs.copy()
-
-    def step_async(self, actions: np.ndarray) -> None:
-        actions = check_slot_actions(actions, self.num_envs, self.active)
-        if self.normalize_actions:
-            actions = scale_actions(actions, self.limits)
-        self._actions = actions
-
-    def step_wait(self) -> VecEnvStepReturn:
-        rewards = np.zeros(self.num_envs, dtype=np.float32)
-        dones = np.zeros(self.num_envs, dtype=bool)
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for j, env in enumerate(self.envs):
-            first = j * self.n_robots
-            live = set(env.agents)
-            commands = {a: self._actions[first + i] for i, a in enumerate(env.possible_agents)
-                        if a in live}
-            obs, rew, _terminated, truncated, env_infos = env.step(commands)
-            self._fill(j, obs)
-            rewards[first:first + self.n_robots] = [rew.get(a, 0.0) for a in env.possible_agents]
-            for i, agent in enumerate(env.possible_agents):
-                info = _clean_info(env_infos.get(agent, {}), copy=False)
-                info["active"] = bool(env.alive[i])
-                infos[first + i] = info
-            if env.agents:
-                continue
-            # the arena's episode is over: every slot ends, then the arena auto-resets
-            time_limit = bool(truncated) and all(truncated.values())
-            success = bool(env.found)
-            metrics = env.episode_metrics()
-            dones[self._arena_slots(j)] = True
-            _end_episode(infos[first:first + self.n_robots], self._obs[first:first + self.n_robots],
-                         time_limit, success, metrics)
-            self._reset_arena(j)
-            self._seeds[first:first + self.n_robots] = [None] * self.n_robots
-        return self._obs.copy(), rewards, dones, infos
-
-    def close(self) -> None:
-        for env in self.envs:
-            env.close()
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """Attribute of each slot's arena (slots of one arena share it)."""
-        return [getattr(self.envs[self.arena_of(s)], attr_name)
-                for s in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Set an attribute on the arenas of the given slots."""
-        for j in self._arenas(indices):
-            setattr(self.envs[j], attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:
-        """Call a method once per arena; each slot gets its arena's result."""
-        results = {j: getattr(self.envs[j], method_name)(*method_args, **method_kwargs)
-                   for j in self._arenas(indices)}
-        return [results[self.arena_of(s)] for s in self._get_indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class: type[gymnasium.Wrapper],
-                       indices: VecEnvIndices = None) -> list[bool]:
-        """The arenas are PettingZoo envs, never wrapped by a Gymnasium wrapper."""
-        return [False for _ in self._get_indices(indices)]
-
-    def get_images(self) -> Sequence[np.ndarray | None]:
-        """One frame per arena (not per slot)."""
-        return [env.render() for env in self.envs]
-
-
-class BatchedVecEnv(VecEnv):
-    """Many arenas as one SB3 ``VecEnv`` on the batched env: the fast path for training.
-
-    The same slots, masking, auto-reset and infos as :class:`SwarmVecEnv`
-    (see the module docstring), but every arena is stepped in one
-    :class:`~swarmsearch_env.batched.BatchedSwarmSearch`, so a step costs one
-    pass of Python for all arenas. Per-step infos carry only ``"active"``;
-    the slots of an arena that ends carry ``terminal_observation``,
-    ``TimeLimit.truncated``, ``is_success`` and ``metrics``. ``seed(s)`` seeds
-    the whole batch at the next reset (same seed and arena count: same run).
-    Real robots and rendering need :class:`SwarmVecEnv`.
-    """
-
-    def __init__(self, template: SwarmSearchEnv, n_arenas: int, *,
-                 normalize_actions: bool = True, layout_pool: LayoutPool | None = None) -> None:
-        self.template = template
-        self.layout_pool = layout_pool
-        self.batch = BatchedSwarmSearch(template, n_arenas,
-                                        layouts=None if layout_pool is None else layout_pool.draw)
-        self.n_arenas = int(n_arenas)
-        self.n_robots = template.n_robots
-        self.obs_size = template.obs_size
-        self.normalize_actions = normalize_actions
-        self.limits = action_limits(template)
-        if normalize_actions:
-            action_space = unit_action_space()
-        else:
-            action_space = gymnasium.spaces.Box(-self.limits, self.limits, dtype=np.float32)
-        observation_space = template.observation_space(template.possible_agents[0])
+        observation_space = gymnasium.spaces.Box(core.obs_low, core.obs_high, dtype=np.float32)
+        self._render_mode = render_mode
+        self.render_size = int(render_size)
+        self._renderers: dict[int, Any] = {}
+        self.layout_pool: LayoutPool | None = None  # where the layouts come from, if a pool
+        self._trails: list[deque[np.ndarray]] = []
         super().__init__(self.n_arenas * self.n_robots, observation_space, action_space)
         self._seed: int | None = None
         self._actions = np.zeros((self.n_arenas, self.n_robots, 3))
@@ -329,28 +175,31 @@ class BatchedVecEnv(VecEnv):
     @property
     def active(self) -> np.ndarray:
         """(num_envs,) bool: slots whose robot has not failed."""
-        return self.batch.alive.reshape(-1)
+        return self.core.alive.reshape(-1)
 
     def arena_of(self, slot: int) -> int:
         """The arena that slot ``slot`` belongs to."""
         return slot // self.n_robots
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seed the whole batch at the next reset (one seed per slot returned, all the same)."""
+        """Seed the core at the next reset: arena ``a`` plays ``arena_stream(seed, a)`` (one
+        seed per slot returned, all the same)."""
         if seed is None:
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
         self._seed = seed
         return [seed] * self.num_envs
 
     def reset(self) -> VecEnvObs:
-        obs = self.batch.reset(self._seed)
+        obs = self.core.reset(self._seed)
         self._seed = None
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self._reset_options()
+        self._trails = [deque([self._poses(a)], maxlen=TRAIL_STEPS)
+                        for a in range(self.n_arenas)] if self._render_mode else []
         return obs.reshape(self.num_envs, self.obs_size)
 
     def step_async(self, actions: np.ndarray) -> None:
-        actions = check_slot_actions(actions, self.num_envs, self.batch.live.reshape(-1))
+        actions = check_slot_actions(actions, self.num_envs, self.core.live.reshape(-1))
         actions = actions.reshape(self.n_arenas, self.n_robots, 3)
         if self.normalize_actions:
             self._actions = scale_actions(actions, self.limits)
@@ -358,39 +207,53 @@ class BatchedVecEnv(VecEnv):
             self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
-        batch, n = self.batch, self.n_robots
-        obs, rewards, done, time_limit = batch.step(self._actions)
-        infos: list[dict[str, Any]] = [{"active": a} for a in batch.alive.reshape(-1).tolist()]
+        core, n = self.core, self.n_robots
+        obs, rewards, done, time_limit = core.step(self._actions)
+        infos: list[dict[str, Any]] = [{"active": a} for a in core.alive.reshape(-1).tolist()]
         if done.any():
             for a in np.flatnonzero(done).tolist():
                 _end_episode(infos[a * n:(a + 1) * n], obs[a], bool(time_limit[a]),
-                             bool(batch.found[a]), batch.episode_metrics(a))
-            fresh = batch.reset_arenas(done)
+                             bool(core.found[a]), core.episode_metrics(a))
+            fresh = core.reset_arenas(done)
             obs[done] = fresh[done]
             for slot in np.flatnonzero(np.repeat(done, n)).tolist():
                 self.reset_infos[slot] = {}
+        for a, trail in enumerate(self._trails):
+            if done[a]:
+                trail.clear()
+            trail.append(self._poses(a))
         dones = np.repeat(done, n)
-        return obs.reshape(self.num_envs, self.obs_size), rewards.reshape(-1), dones, infos
+        return (obs.reshape(self.num_envs, self.obs_size), rewards.reshape(-1).astype(np.float32),
+                dones, infos)
+
+    def _poses(self, a: int) -> np.ndarray:
+        first = self.core.world.arena_first
+        return self.core.world.poses[first[a]:first[a + 1]].copy()
 
     def close(self) -> None:
-        self.template.close()
+        self.core.close()
 
     def _target(self, attr_name: str) -> Any:
-        return self.batch if hasattr(self.batch, attr_name) else self.template
+        if attr_name == "render_mode":
+            return self
+        return self.core if hasattr(self.core, attr_name) else self.core.config
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """Attribute of the batch (or of its template env); every slot gets the same."""
-        value = getattr(self._target(attr_name), attr_name)
+        """Attribute of the core (or of its config); every slot gets the same."""
+        if attr_name == "render_mode":
+            value = self._render_mode
+        else:
+            value = getattr(self._target(attr_name), attr_name)
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Set an attribute of the batch (or of its template env), for every arena."""
-        setattr(self._target(attr_name), attr_name, value)
+        """Set an attribute of the core, for every arena."""
+        setattr(self.core, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
-        """Call a method of the batch (or of its template env) once; every slot gets the result."""
-        result = getattr(self._target(method_name), method_name)(*method_args, **method_kwargs)
+        """Call a method of the core once; every slot gets the result."""
+        result = getattr(self.core, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gymnasium.Wrapper],
@@ -399,8 +262,20 @@ class BatchedVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        """The batched env does not render (use SwarmVecEnv for videos)."""
-        return [None for _ in range(self.n_arenas)]
+        """One frame per arena (``render_mode="rgb_array"``), else None per arena."""
+        if self._render_mode is None or self.core.world is None:
+            return [None for _ in range(self.n_arenas)]
+        frames = []
+        for a in range(self.n_arenas):
+            scenario = self.core.scenarios[a]
+            renderer = self._renderers.get(a)
+            if renderer is None or renderer.scenario is not scenario:
+                renderer = self._renderers[a] = Renderer(scenario, size=self.render_size)
+            frames.append(renderer.draw(ArenaSnapshot.of(self.core, a, list(self._trails[a]))))
+        return frames
+
+
+BatchedVecEnv = SwarmVecEnv  # the name of the VecEnv on the batched env, before one core
 
 
 def _end_episode(infos: list[dict[str, Any]], terminal_obs: np.ndarray, time_limit: bool,
@@ -429,57 +304,53 @@ def make_vec_env(
     seed: int | None = None,
     normalize_actions: bool = True,
     layout_pool: int = 0,
-    batched: bool | None = None,
     config: EnvConfig | None = None,
+    render_mode: str | None = None,
+    render_size: int = 480,
+    real_robots: Mapping[str, str] | None = None,
+    proxy_mode: str = "real-time",
+    proxy_options: Mapping[str, Any] | None = None,
     **env_options: Any,
-) -> SwarmVecEnv | BatchedVecEnv:
-    """A VecEnv of ``n_arenas`` arenas of the env, every robot a slot.
+) -> SwarmVecEnv:
+    """A :class:`SwarmVecEnv` of ``n_arenas`` arenas, every robot a slot.
 
-    The arenas' options are ``config`` (an :class:`~swarmsearch_env.config.EnvConfig`)
-    with the ``env_options`` that are its fields replacing its own; the other
-    ``env_options`` (rendering, real robots) go to
-    :class:`~swarmsearch_env.env.SwarmSearchEnv`. ``dead_agents`` is "keep" unless the
-    options or the config give it. With ``randomize_layout=True`` and ``layout_pool=K > 0``,
-    layouts come from a :class:`LayoutPool` of K (seeded with ``seed``, with the
-    ``layout_field`` option's field) instead of being built every reset. ``batched``
-    (default: whenever it can) gives a
-    :class:`BatchedVecEnv`, which steps all arenas at once; it needs one scenario,
-    simulated robots only and ``dead_agents="keep"``. Otherwise (``batched=False``,
-    a list of scenarios, real robots, rendering) it is a :class:`SwarmVecEnv` of
-    one SwarmSearchEnv per arena, where arena ``j`` is first reset with ``seed + j``.
+    Args:
+        scenario: one scenario (name, "random" or Scenario) or several (arena ``a`` plays
+            the ``a % len``-th).
+        seed: the seed of the first reset (arena ``a``: ``arena_stream(seed, a)``) and of
+            the layout pool.
+        layout_pool: with ``randomize_layout=True`` and K > 0, layouts come from a
+            :class:`LayoutPool` of K (with the ``layout_field`` option's field) instead of
+            being built every reset.
+        config: an :class:`~swarmsearch_env.config.EnvConfig`; ``env_options`` (its field
+            names) replace its fields.
+        render_mode: None or "rgb_array" (frames from ``get_images``).
+        real_robots: robot name -> URL (one arena only), with ``proxy_mode`` and
+            ``proxy_options`` as :class:`~swarmsearch_env.env.SwarmSearchEnv` takes them.
+
+    Returns:
+        The VecEnv, seeded with ``seed`` if given.
     """
-    if n_arenas < 1:
-        raise ValueError(f"n_arenas must be >= 1, got {n_arenas}")
-    scenarios = [scenario] if isinstance(scenario, str | Scenario) else list(scenario)
-    if not scenarios:
-        raise ValueError("no scenario given")
+    if isinstance(n_arenas, bool) or not isinstance(n_arenas, int) or n_arenas < 1:
+        raise ValueError(f"n_arenas must be an integer >= 1, got {n_arenas!r}")
     fields, plumbing = split_options(env_options)
-    if config is None:
-        fields = {"dead_agents": "keep", **fields}
+    if plumbing:
+        raise TypeError(f"unknown option(s) {sorted(plumbing)}; the env options are "
+                        f"{', '.join(EnvConfig.field_names())}")
     cfg = EnvConfig.build(config, **fields)
-    pool_field = cfg.layout_field if layout_pool > 0 and cfg.randomize_layout else None
-    if pool_field is not None:
-        # the pool draws the layouts (and their field); the envs play what it serves
+    layouts, pool = None, None
+    if layout_pool > 0 and cfg.randomize_layout:
+        # the pool draws the layouts (and their field); the core plays what it serves
+        n_robots = cfg.n_robots or len(resolve_scenario(
+            scenario if isinstance(scenario, str | Scenario) else scenario[0], cfg).robots)
+        pool = LayoutPool(layout_pool, n_robots, seed=seed, field=cfg.layout_field)
+        layouts = pool.draw
         cfg = cfg.replace(randomize_layout=False, layout_field="distance")
-    first = SwarmSearchEnv(scenarios[0], config=cfg, **plumbing)
-    can_batch = (len(scenarios) == 1 and cfg.dead_agents == "keep"
-                 and not first.real_indices and plumbing.get("render_mode") is None)
-    if batched and not can_batch:
-        raise ValueError("batched=True needs one scenario, dead_agents='keep', no real robots "
-                         "and no render_mode")
-    use_batch = can_batch if batched is None else batched
-    n_envs = 1 if use_batch else n_arenas
-    envs = [first] + [SwarmSearchEnv(scenarios[j % len(scenarios)], config=cfg, **plumbing)
-                      for j in range(1, n_envs)]
-    pool = None
-    if pool_field is not None:
-        pool = LayoutPool(layout_pool, first.n_robots, seed=seed, field=pool_field)
-    venv: SwarmVecEnv | BatchedVecEnv
-    if use_batch:
-        venv = BatchedVecEnv(envs[0], n_arenas, normalize_actions=normalize_actions,
-                             layout_pool=pool)
-    else:
-        venv = SwarmVecEnv(envs, normalize_actions=normalize_actions, layout_pool=pool)
+    core = SwarmCore(scenario, cfg, n_arenas, layouts=layouts, real_robots=real_robots,
+                     proxy_mode=proxy_mode, proxy_options=proxy_options)
+    venv = SwarmVecEnv(core, normalize_actions=normalize_actions, render_mode=render_mode,
+                       render_size=render_size)
+    venv.layout_pool = pool
     if seed is not None:
         venv.seed(seed)
     return venv

@@ -45,6 +45,7 @@ ROBOT_FRICTION = 0.3  # bumper strip against walls, obstacles and other robots (
 STATIC_FRICTION = 0.5
 COLLISION_SLOP = 5e-4  # m; pymunk's default (0.1) assumes pixels, not metres
 ARENA_GAP = 1.0  # m of empty space between the walls of neighbouring arenas
+ARENA_COLUMNS = 16  # arenas per row of the grid (a fixed count: an arena's place is its own)
 
 _ROBOT_TYPE = 1
 _STATIC_TYPE = 2
@@ -294,11 +295,15 @@ class World:
         self._read_state()
 
     def _layout_offsets(self) -> None:
-        """Place the arenas on a grid of equal cells, arena 0 at the origin of its own frame."""
+        """Place the arenas on a grid of equal cells, arena 0 at the origin of its own frame.
+
+        The grid has ARENA_COLUMNS columns whatever the number of arenas, so that arena
+        ``a`` sits at the same place (and computes the same numbers) in any World.
+        """
         spans = [max(x1 - x0, y1 - y0) for x0, x1, y0, y1 in
                  (s.arena.bounds() for s in self.scenarios)]
         self.cell = max(spans) + 2 * WALL_THICKNESS + ARENA_GAP
-        columns = int(np.ceil(np.sqrt(self.n_arenas)))
+        columns = ARENA_COLUMNS
         a = np.arange(self.n_arenas)
         self.arena_offsets = self.cell * np.column_stack([a % columns, a // columns]).astype(float)
         self.offsets = self.arena_offsets[self.arena_of]  # (N, 2), per robot

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from swarmsearch_env import SwarmSearchEnv
-from swarmsearch_env.batched import BatchedSwarmSearch
+from swarmsearch_env.config import EnvConfig
+from swarmsearch_env.core import SwarmCore
 from swarmsearch_env.experiments import run_batched_episodes, run_episode
 from swarmsearch_env.policies import POLICIES, make_array_policy, make_policy
 from swarmsearch_env.scenario import FaultSpec, get_scenario
@@ -39,7 +40,7 @@ def test_one_arena_acts_as_the_dict_policy_on_the_single_env(name: str, preset: 
     params = PARAMS.get(preset or "", {})
     env = SwarmSearchEnv(DROPOUT, max_time=30.0)
     single = make_policy(name, env, preset, **params)
-    batch = BatchedSwarmSearch(SwarmSearchEnv(DROPOUT, max_time=30.0, dead_agents="keep"), 1)
+    batch = SwarmCore(DROPOUT, EnvConfig(max_time=30.0, dead_agents="keep"), 1)
     policy = make_array_policy(name, batch, preset, **params)
     obs, _ = env.reset(seed=7)
     single.reset(7)
@@ -63,8 +64,8 @@ def test_one_arena_acts_as_the_dict_policy_on_the_single_env(name: str, preset: 
 def test_an_arena_acts_alike_whatever_runs_beside_it_and_restarts_on_its_own() -> None:
     """Arena 0 of 4 is arena 0 of 1 bit for bit (policy seeded s + a, faults from per-arena
     streams); restarted mid-run (off the others' iteration phase), it is a fresh run."""
-    def batch_of(arenas: int) -> BatchedSwarmSearch:
-        return BatchedSwarmSearch(SwarmSearchEnv(RANDOM_DROPOUT, max_time=30.0,
+    def batch_of(arenas: int) -> SwarmCore:
+        return SwarmCore(RANDOM_DROPOUT, EnvConfig(max_time=30.0,
                                                  dead_agents="keep"), arenas)
 
     runs = {}
@@ -103,7 +104,7 @@ def test_an_arena_acts_alike_whatever_runs_beside_it_and_restarts_on_its_own() -
 
 
 def test_each_arena_draws_from_its_own_generator() -> None:
-    batch = BatchedSwarmSearch(SwarmSearchEnv("paper-arena", dead_agents="keep"), 3)
+    batch = SwarmCore("paper-arena", EnvConfig(dead_agents="keep"), 3)
     policy = make_array_policy("random-walk", batch)
     policy.reset(5)
     rows = np.array([1, 8, 9, 20])  # arena 0 robot 1; arena 1 robots 0, 1; arena 2 robot 4

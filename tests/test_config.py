@@ -90,7 +90,7 @@ def test_scenario_dependent_checks_stay_with_the_env() -> None:
 
 
 def test_the_batched_env_and_the_vec_envs_take_a_config() -> None:
-    from swarmsearch_env.vector import BatchedVecEnv, SwarmVecEnv, make_vec_env
+    from swarmsearch_env.vector import SwarmVecEnv, make_vec_env
 
     cfg = EnvConfig(max_time=5.0, k_neighbours=2)
     batch = swarmsearch_env.batched_env("paper-arena", n_arenas=2, config=cfg)
@@ -98,11 +98,12 @@ def test_the_batched_env_and_the_vec_envs_take_a_config() -> None:
     assert batch.max_steps == 50 and batch.obs_size == 35
     with pytest.raises(ValueError, match="dead_agents='keep'"):
         swarmsearch_env.batched_env("paper-arena", n_arenas=2, dead_agents="remove")
-    venv = make_vec_env("paper-arena", 2, config=cfg.replace(dead_agents="keep"))
-    assert isinstance(venv, BatchedVecEnv) and venv.batch.config.k_neighbours == 2
-    venv = make_vec_env("paper-arena", 2, config=cfg)  # the config's dead_agents="remove"
-    assert isinstance(venv, SwarmVecEnv) and venv.envs[1].config == cfg
-    assert make_vec_env("paper-arena", 2, max_time=5.0).batch.config.dead_agents == "keep"
+    venv = make_vec_env("paper-arena", 2, config=cfg)
+    assert isinstance(venv, SwarmVecEnv) and venv.core.config == cfg
+    assert venv.core.max_steps == 50 and venv.observation_space.shape == (35,)
+    assert make_vec_env("paper-arena", 2, max_time=5.0).core.config.max_time == 5.0
+    with pytest.raises(TypeError, match="unknown option"):
+        make_vec_env("paper-arena", 2, render_mod="rgb_array")
 
 
 def test_the_training_config_builds_its_env_config() -> None:

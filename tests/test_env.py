@@ -164,7 +164,7 @@ def test_random_layout_scenario_builds() -> None:
 
 
 def test_random_layouts_can_draw_their_field_too() -> None:
-    from swarmsearch_env.batched import BatchedSwarmSearch
+    from swarmsearch_env.core import SwarmCore
     from swarmsearch_env.fields import FIELDS
     from swarmsearch_env.scenario import random_layout
     from swarmsearch_env.vector import make_vec_env
@@ -178,7 +178,7 @@ def test_random_layouts_can_draw_their_field_too() -> None:
     every_reset.reset(seed=1)
     assert every_reset.scenario.name.startswith("random-")
     assert every_reset.scenario.field.kind == "occluded-light"
-    batch = BatchedSwarmSearch(every_reset, 2)
+    batch = SwarmCore("paper-arena", every_reset.config, 2)
     batch.reset(seed=0)
     assert [type(f).__name__ for f in batch.fields] == ["OccludedLightField"] * 2
     venv = make_vec_env("random", 2, seed=0, randomize_layout=True, layout_pool=2,
@@ -457,7 +457,9 @@ def test_laser_option_appends_the_scan_the_layout_names() -> None:
     assert parallel_env("paper-arena", laser=True).laser_spec == LaserSpec()
     with pytest.raises(ValueError, match="laser"):
         parallel_env("paper-arena", laser="yes")
-    from swarmsearch_env.batched import BatchedSwarmSearch
+    from swarmsearch_env.core import SwarmCore
 
-    with pytest.raises(ValueError, match="laser option is not in the batched env"):
-        BatchedSwarmSearch(env, 2)
+    core = SwarmCore(scenario, env.config, 3)  # a laser in every arena of a core
+    obs = core.reset(seed=0)
+    assert obs.shape == (3, 8, env.obs_size)
+    np.testing.assert_array_equal(obs[0], np.stack(list(env.reset(seed=0)[0].values())))

@@ -211,7 +211,7 @@ def test_noisy_fitness_from_the_scenario_is_applied_by_the_env_reproducibly() ->
     from dataclasses import replace
 
     from swarmsearch_env import parallel_env
-    from swarmsearch_env.batched import BatchedSwarmSearch
+    from swarmsearch_env.core import SwarmCore
     from swarmsearch_env.scenario import get_scenario
 
     def errors(env, seed: int) -> np.ndarray:
@@ -237,7 +237,7 @@ def test_noisy_fitness_from_the_scenario_is_applied_by_the_env_reproducibly() ->
     both = parallel_env(noisy, max_time=10.0, fitness_noise=0.1)
     assert 0.12 < errors(both, 3).std() < 0.165
 
-    batch = BatchedSwarmSearch(env, 2)
+    batch = SwarmCore(env.scenario, env.config, 2)
     batch.reset(seed=5)
     first = batch.fitness.copy()
     truth = np.hypot(*(batch.world.poses[:, :2].reshape(2, 8, 2) - batch.targets[:, None]).T).T

@@ -1,7 +1,7 @@
 """Golden trajectories: today's runs frozen as hashes, so that a refactor that changes one shows.
 
 Each case runs a fixed, seeded episode (the PettingZoo env under mechanical PSO, the batched
-env and both VecEnvs under seeded random commands with auto resets) and records a SHA-256 of
+env and the VecEnv under seeded random commands with auto resets) and records a SHA-256 of
 its observations, rewards, terminations and truncations (bytes, step by step) and of its final
 metrics (JSON), plus a few floats (final poses, returns) so that a mismatch says how far off it
 is. ``tests/golden/trajectories.json`` holds them.
@@ -126,12 +126,12 @@ def batched_case(scenario: Any, seed: int, steps: int, **options: Any) -> dict[s
     return rec.result()
 
 
-# ------------------------------------------------------------------ the VecEnvs
-def vec_case(batched: bool, seed: int, steps: int, **options: Any) -> dict[str, Any]:
-    """Seeded random actions on ``make_vec_env(..., batched=batched)`` (auto resets)."""
+# ------------------------------------------------------------------ the VecEnv
+def vec_case(seed: int, steps: int, **options: Any) -> dict[str, Any]:
+    """Seeded random actions on ``make_vec_env(...)`` (auto resets)."""
     from swarmsearch_env.vector import make_vec_env
 
-    venv = make_vec_env("paper-interaction-4", 3, seed=seed, batched=batched, **options)
+    venv = make_vec_env("paper-interaction-4", 3, seed=seed, **options)
     rng = np.random.default_rng(seed + 1)
     rec = Recorder()
     rec.feed("observations", venv.reset(), np.float32)
@@ -181,8 +181,7 @@ CASES: dict[str, Callable[[], dict[str, Any]]] = {
     "batched-faults": lambda: batched_case(_faulty_scenario(), 8, 70, max_time=6.0),
     "batched-random-layouts": lambda: batched_case(
         "random", 9, 40, n_robots=4, randomize_layout=True, max_time=2.0),
-    "vec-batched": lambda: vec_case(True, 11, 45, max_time=2.0, localisation_noise=0.01),
-    "vec-swarm": lambda: vec_case(False, 11, 45, max_time=2.0, localisation_noise=0.01),
+    "vec": lambda: vec_case(11, 45, max_time=2.0, localisation_noise=0.01),
 }
 
 

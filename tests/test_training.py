@@ -159,7 +159,7 @@ def test_training_under_the_shield_keeps_full_speed_off_the_walls() -> None:
                         robots=(RobotSpec("robot_1", (0.5, 0.0, 0.0)),
                                 RobotSpec("robot_2", (-0.5, 0.5, 3.1416))))
     inner = make_vec_env(scenario, 2, seed=0, max_time=3.0)
-    venv = VecMonitor(shielded_vec_env(inner, inner.template))
+    venv = VecMonitor(shielded_vec_env(inner))
     venv.reset()
     ahead = np.tile(np.float32([1.0, 0.0, 0.0]), (venv.num_envs, 1))
     ended = []

@@ -1,7 +1,6 @@
 """The learning views of the env: the SB3 VecEnvs, the SuperSuit route, the Gymnasium env.
 
-Behaviour every VecEnv must have is tested on both: the batched one (BatchedVecEnv,
-the default of make_vec_env) and SwarmVecEnv of one SwarmSearchEnv per arena.
+There is one SB3 VecEnv, SwarmVecEnv, the view of the simulation core (make_vec_env).
 """
 
 import dataclasses
@@ -11,10 +10,8 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import VecMonitor
 
-from swarmsearch_env import SwarmSearchEnv
 from swarmsearch_env.scenario import FaultSpec, ScenarioError, get_scenario
 from swarmsearch_env.vector import (
-    BatchedVecEnv,
     LayoutPool,
     SingleRobotEnv,
     SwarmVecEnv,
@@ -33,13 +30,9 @@ def zero_actions(venv) -> np.ndarray:
     return np.zeros((venv.num_envs, 3), dtype=np.float32)
 
 
-BOTH = pytest.mark.parametrize("batched", [True, False], ids=["batched", "per-arena"])
-
-
-@BOTH
-def test_step_and_reset_shapes_and_dtypes(batched: bool) -> None:
-    venv = make_vec_env("paper-arena", 2, seed=0, max_time=5.0, batched=batched)
-    assert isinstance(venv, BatchedVecEnv if batched else SwarmVecEnv)
+def test_step_and_reset_shapes_and_dtypes() -> None:
+    venv = make_vec_env("paper-arena", 2, seed=0, max_time=5.0)
+    assert isinstance(venv, SwarmVecEnv)
     assert venv.num_envs == 16 and venv.n_robots == 8
     assert venv.observation_space.shape == (45,)
     assert venv.action_space == gymnasium.spaces.Box(-1.0, 1.0, (3,), np.float32)
@@ -55,10 +48,8 @@ def test_step_and_reset_shapes_and_dtypes(batched: bool) -> None:
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards))
 
 
-@BOTH
-def test_truncation_carries_terminal_observation_and_monitor_stats(batched: bool) -> None:
-    venv = VecMonitor(make_vec_env("open-arena", 2, seed=0, n_robots=3, max_time=2.0,
-                                   batched=batched))
+def test_truncation_carries_terminal_observation_and_monitor_stats() -> None:
+    venv = VecMonitor(make_vec_env("open-arena", 2, seed=0, n_robots=3, max_time=2.0))
     venv.reset()
     for step in range(1, 21):
         obs, rewards, dones, infos = venv.step(zero_actions(venv))
@@ -74,14 +65,13 @@ def test_truncation_carries_terminal_observation_and_monitor_stats(batched: bool
         assert info["metrics"]["success"] is False
 
 
-@BOTH
-def test_target_found_is_a_termination_not_a_truncation(batched: bool) -> None:
+def test_target_found_is_a_termination_not_a_truncation() -> None:
     from swarmsearch_env.scenario import RobotSpec
 
     # both robots start within target_radius of the target (-0.5, 0.45): found at once
     robots = (RobotSpec("robot_1", (-0.5, 0.25, 0.0)), RobotSpec("robot_2", (-0.5, 0.65, 0.0)))
     scenario = dataclasses.replace(get_scenario("open-arena"), target_radius=0.5, robots=robots)
-    venv = make_vec_env(scenario, 1, seed=0, max_time=5.0, batched=batched)
+    venv = make_vec_env(scenario, 1, seed=0, max_time=5.0)
     venv.reset()
     _, rewards, dones, infos = venv.step(zero_actions(venv))
     assert dones.all()
@@ -89,15 +79,8 @@ def test_target_found_is_a_termination_not_a_truncation(batched: bool) -> None:
     assert np.all(rewards > 5.0)  # the found bonus
 
 
-@pytest.mark.parametrize("dead_agents", ["keep", "remove", "batched"])
-def test_dropped_out_robot_is_masked_not_a_crash(dead_agents: str) -> None:
-    if dead_agents == "batched":
-        venv = VecMonitor(make_vec_env(dropout_scenario(), 2, n_robots=3, max_time=2.0))
-        assert isinstance(venv.unwrapped, BatchedVecEnv)
-    else:
-        envs = [SwarmSearchEnv(dropout_scenario(), n_robots=3, max_time=2.0,
-                               dead_agents=dead_agents) for _ in range(2)]
-        venv = VecMonitor(SwarmVecEnv(envs))
+def test_dropped_out_robot_is_masked_not_a_crash() -> None:
+    venv = VecMonitor(make_vec_env(dropout_scenario(), 2, n_robots=3, max_time=2.0))
     venv.seed(3)
     venv.reset()
     rng = np.random.default_rng(0)
@@ -118,11 +101,10 @@ def test_dropped_out_robot_is_masked_not_a_crash(dead_agents: str) -> None:
     assert venv.unwrapped.active.all(), "reset arenas bring every robot back"
 
 
-@BOTH
-def test_seeding_reproduces_and_differs(batched: bool) -> None:
+def test_seeding_reproduces_and_differs() -> None:
     def rollout(seed: int) -> np.ndarray:
         venv = make_vec_env("open-arena", 2, seed=seed, n_robots=2, max_time=1.0,
-                            randomize_layout=True, batched=batched)
+                            randomize_layout=True)
         frames = [venv.reset()]
         for _ in range(12):  # past one auto-reset
             frames.append(venv.step(np.full((4, 3), 0.5, np.float32))[0])
@@ -136,52 +118,61 @@ def test_seeding_reproduces_and_differs(batched: bool) -> None:
 
 def test_layout_pool_serves_and_renews_random_layouts() -> None:
     venv = make_vec_env("random", 2, seed=0, n_robots=2, max_time=0.3, randomize_layout=True,
-                        layout_pool=3, batched=False)
+                        layout_pool=3)
     pool = venv.layout_pool
-    assert isinstance(pool, LayoutPool) and not any(e.randomize_layout for e in venv.envs)
+    assert isinstance(pool, LayoutPool) and not venv.core.config.randomize_layout
     pool.refresh = 1.0  # every draw builds a new layout
     venv.reset()
-    names = {e.scenario.name for e in venv.envs}
+    names = {s.name for s in venv.core.scenarios}
     for _ in range(3):
         venv.step(zero_actions(venv))  # auto-reset on new layouts
-    assert {e.scenario.name for e in venv.envs}.isdisjoint(names)
-    assert all(e.max_time == 0.3 and e.max_steps == 3 for e in venv.envs)  # the config's limit
+    assert {s.name for s in venv.core.scenarios}.isdisjoint(names)
+    assert venv.core.max_time == 0.3 and venv.core.max_steps == 3  # the config's limit
     same = LayoutPool(3, 2, 0.3, seed=0)
     assert [s.name for s in same.layouts] == [s.name for s in LayoutPool(3, 2, 0.3, seed=0).layouts]
 
 
 def test_a_random_layout_that_cannot_be_built_is_skipped(monkeypatch) -> None:
-    venv = make_vec_env("random", 1, seed=5, n_robots=2, max_time=0.5, randomize_layout=True,
-                        batched=False)
-    env, original, calls = venv.envs[0], venv.envs[0].reset, []
+    import swarmsearch_env.core as core
 
-    def flaky_reset(seed=None, options=None):
+    original, calls = core.random_layout, []
+
+    def flaky(seed, **kwargs):
         calls.append(seed)
         if len(calls) == 1:
             raise ScenarioError("could not fit the boxes")
-        return original(seed=seed, options=options)
+        return original(seed, **kwargs)
 
-    monkeypatch.setattr(env, "reset", flaky_reset)
+    venv = make_vec_env("random", 1, seed=5, n_robots=2, max_time=0.5, randomize_layout=True)
+    monkeypatch.setattr(core, "random_layout", flaky)
     assert venv.reset().shape == (2, 45)
-    assert calls == [5, None]
+    assert len(calls) == 2 and calls[0] != calls[1]  # the next draw of the arena's stream
 
 
-def test_attribute_and_method_access_follows_arenas() -> None:
-    venv = make_vec_env("open-arena", 2, n_robots=2, max_time=1.0, batched=False)
+def test_attribute_and_method_access() -> None:
+    venv = make_vec_env("open-arena", 2, n_robots=2, max_time=1.0)
     venv.reset()
     assert venv.get_attr("n_robots") == [2, 2, 2, 2]
     assert venv.get_attr("render_mode", indices=[3]) == [None]
-    venv.set_attr("fitness_noise", 0.5, indices=[2])
-    assert [e.fitness_noise for e in venv.envs] == [0.0, 0.5]
-    assert venv.env_method("state", indices=[0, 1])[0].shape == (2 * 7 + 3,)
+    assert venv.get_attr("fitness_noise") == [0.0] * 4  # the config's fields too
+    assert venv.env_method("episode_metrics", 1, indices=[0, 1])[0]["n_robots"] == 2
     assert venv.env_is_wrapped(gymnasium.Wrapper) == [False] * 4
-    assert venv.seed(10) == [10, 10, 11, 11]
+    assert venv.seed(10) == [10, 10, 10, 10]
 
 
-def test_arenas_must_match() -> None:
-    envs = [SwarmSearchEnv("open-arena", n_robots=2), SwarmSearchEnv("open-arena", n_robots=3)]
-    with pytest.raises(ValueError, match="same robots"):
-        SwarmVecEnv(envs)
+def test_rgb_frames_of_every_arena() -> None:
+    venv = make_vec_env("paper-arena", 2, seed=0, max_time=1.0, render_mode="rgb_array",
+                        render_size=160)
+    venv.reset()
+    for _ in range(3):
+        venv.step(np.full((venv.num_envs, 3), 0.5, np.float32))
+    frames = venv.get_images()
+    assert len(frames) == 2 and frames[0].shape[2] == 3 and frames[0].dtype == np.uint8
+    assert frames[0].shape == frames[1].shape
+    assert venv.render(mode="rgb_array").ndim == 3  # SB3's tiling of the arenas' frames
+    assert make_vec_env("paper-arena", 2).get_images() == [None, None]
+    with pytest.raises(ValueError, match="render_mode"):
+        make_vec_env("paper-arena", 2, render_mode="human")
 
 
 @pytest.mark.parametrize("dead_agents", ["keep", "remove"])
@@ -218,13 +209,12 @@ def test_single_robot_env_with_partners_and_registration() -> None:
     env.close()
 
 
-@BOTH
-def test_sb3_vec_wrappers_accept_the_vec_env(batched: bool) -> None:
+def test_sb3_vec_wrappers_accept_the_vec_env() -> None:
     """SB3's own checks on a VecEnv: NaN/inf watch, normalisation, monitoring, space checks."""
     from stable_baselines3.common.utils import check_for_correct_spaces
     from stable_baselines3.common.vec_env import VecCheckNan, VecNormalize
 
-    inner = make_vec_env("paper-interaction-4", 2, seed=0, max_time=1.0, batched=batched)
+    inner = make_vec_env("paper-interaction-4", 2, seed=0, max_time=1.0)
     check_for_correct_spaces(inner, inner.observation_space, inner.action_space)
     venv = VecNormalize(VecCheckNan(VecMonitor(inner), raise_exception=True), gamma=0.99)
     obs = venv.reset()
@@ -240,9 +230,8 @@ def test_sb3_vec_wrappers_accept_the_vec_env(batched: bool) -> None:
     assert venv.env_is_wrapped(gymnasium.Wrapper) == [False] * venv.num_envs
 
 
-@BOTH
-def test_non_finite_actions_raise_naming_the_slot_unless_it_is_inactive(batched: bool) -> None:
-    venv = make_vec_env(dropout_scenario(0.1), 2, seed=0, batched=batched)
+def test_non_finite_actions_raise_naming_the_slot_unless_it_is_inactive() -> None:
+    venv = make_vec_env(dropout_scenario(0.1), 2, seed=0)
     venv.reset()
     venv.step(zero_actions(venv))
     assert venv.active.tolist() == [True, False] + [True] * 6 + [True, False] + [True] * 6

@@ -17,7 +17,7 @@ config dataclass (``MechanicalPSOConfig``, ``ClassicPSOConfig``,
 
 The same policies drive A arenas of a batched env at once, on arrays:
 
-    >>> from swarmsearch_env.batched import batched_env
+    >>> from swarmsearch_env.core import batched_env
     >>> from swarmsearch_env.policies import make_array_policy
     >>> batch = batched_env("paper-arena", 8, max_time=60.0)
     >>> policy = make_array_policy("mechanical-pso", batch)
@@ -159,7 +159,7 @@ def make_array_policy(name: str, batch: Any, preset: str | None = None,
                       **params: Any) -> SwarmPolicy:
     """Hand-written policy ``name`` for the A arenas x N robots of ``batch``, acting on arrays.
 
-    ``batch`` is a :class:`~swarmsearch_env.batched.BatchedSwarmSearch` (or a
+    ``batch`` is a :class:`~swarmsearch_env.core.SwarmCore` (or a
     :class:`~.base.SwarmSpec`); ``preset`` and ``params`` as :func:`make_policy` takes them.
     The policy's ``reset(seed, arenas=None)`` restarts all or some arenas (arena ``a`` seeded
     ``seed + a``, or one seed per restarted arena), ``act_array(obs, active)`` maps (A, N, obs)

@@ -185,7 +185,7 @@ class SwarmSpec:
         ``action_space``, ``scenario``), whose robots are one arena."""
         if isinstance(env, SwarmSpec):
             return env
-        if hasattr(env, "n_arenas") and hasattr(env, "scenarios"):  # BatchedSwarmSearch
+        if hasattr(env, "n_arenas") and hasattr(env, "scenarios"):  # a SwarmCore
             params = list(env.params)
             return cls(names=tuple(env.names), n_arenas=int(env.n_arenas),
                        layout=dict(env.layout), control_dt=float(env.control_dt),

@@ -1,6 +1,6 @@
 """A stable-baselines3 model as a swarm :class:`~swarmsearch_env.policies.base.Policy`.
 
-One shared network drives every robot (parameter sharing, as trained by
+One shared network drives every robot (parameter sharing, as trained on
 :class:`~swarmsearch_env.vector.SwarmVecEnv`): the observations of the robots
 present are stacked, the model predicts one action each, and a model trained
 on normalised actions (``[-1, 1]^3``) has them scaled to the robot's limits by
@@ -82,108 +82,90 @@ class ShieldedPolicy(SwarmPolicy):
     capped (``motion.max_speed``, ``max_accel``), made safe by the avoidance
     layer (:mod:`.avoidance`, which has priority) and sent with the heading
     control of :class:`~.base.SwarmPolicy`; the model's own turn rate is not used.
+
+    ``act`` (one arena's dict) asks ``learned`` for the proposals; on arrays the
+    proposals are given: :meth:`propose` (A, N, 3) body-frame commands, then ``act_array``
+    (what :func:`shielded_vec_env` does while training, ``learned`` None).
     """
 
     name: ClassVar[str] = "ppo-shielded"
 
-    def __init__(self, learned: Policy, env: Any, motion: MotionConfig | None = None) -> None:
+    def __init__(self, learned: Policy | None, env: Any,
+                 motion: MotionConfig | None = None) -> None:
         super().__init__(env, MotionConfig() if motion is None else motion)
         self.learned = learned
-        self._proposed: dict[str, np.ndarray] = {}
+        self.proposed = np.zeros((self.n, 3))  # body-frame commands proposed, a row per robot
 
     def reset(self, seed: Any = None, arenas: Any = None, *,
               bounds: np.ndarray | None = None) -> None:
         super().reset(seed, arenas, bounds=bounds)
-        self.learned.reset(seed)
+        if self.learned is not None:
+            self.learned.reset(seed)
+
+    def propose(self, commands: np.ndarray) -> None:
+        """The learner's (A, N, 3) body-frame commands for the next ``act_array``."""
+        self.proposed = np.asarray(commands, dtype=float).reshape(self.n, 3)
 
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        self._proposed = self.learned.act(observations)
+        if self.learned is None:
+            raise ValueError("a shield without a learned policy acts on arrays: propose(), "
+                             "then act_array()")
+        proposed = self.learned.act(observations)
+        for agent, command in proposed.items():
+            self.proposed[self.agent_index[agent]] = command
         return super().act(observations)
 
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
-        """The model's body-frame (vx, vy), turned into the arena frame."""
-        if not batch.agents:
-            return np.zeros((0, 2))
-        body = np.stack([self._proposed[a][:2] for a in batch.agents]).astype(float)
+        """The proposed body-frame (vx, vy), turned into the arena frame."""
+        body = self.proposed[batch.index, :2]
         c, s = np.cos(batch.heading), np.sin(batch.heading)
         return np.column_stack([c * body[:, 0] - s * body[:, 1], s * body[:, 0] + c * body[:, 1]])
 
 
-class _Proposals(Policy):
-    """The actions a learner proposed this step, handed to the shield as a policy's."""
-
-    def __init__(self) -> None:
-        self.proposed: dict[str, np.ndarray] = {}
-
-    def reset(self, seed: int | None = None) -> None:
-        self.proposed = {}
-
-    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {a: self.proposed[a] for a in observations}
-
-
-class _SlotView:
-    """An env-like view of a VecEnv's slots as robots, enough for a SwarmPolicy."""
-
-    def __init__(self, template: Any, n_slots: int) -> None:
-        robots = list(template.possible_agents)
-        self.possible_agents = [f"slot_{j}" for j in range(n_slots)]
-        self.layout = template.layout
-        self.scenario = template.scenario  # its arena (every arena of a VecEnv has the same)
-        self.control_dt = template.control_dt
-        self.obs_size = template.obs_size
-        self.robot_params = {s: template.robot_params[robots[j % len(robots)]]
-                             for j, s in enumerate(self.possible_agents)}
-        self._spaces = {s: template.action_space(robots[j % len(robots)])
-                        for j, s in enumerate(self.possible_agents)}
-
-    def action_space(self, agent: str) -> Any:
-        return self._spaces[agent]
-
-
-def shielded_vec_env(venv: Any, template: Any, motion: MotionConfig | None = None) -> Any:
-    """``venv`` (normalised actions) with every slot's action passed through the shield.
+def shielded_vec_env(venv: Any, motion: MotionConfig | None = None) -> Any:
+    """``venv`` (a :class:`~swarmsearch_env.vector.SwarmVecEnv`, normalised actions) with every
+    slot's action passed through the shield, on the core's arrays.
 
     Training a policy this way makes the avoidance layer part of the world it
     learns in, as :class:`ShieldedPolicy` is where it acts; the learner's turn
-    rate is ignored (the shield steers the heading).
+    rate is ignored (the shield steers the heading). An arena that ends restarts its
+    shield (clocks, motion and avoidance state, the new layout's walls).
     """
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    from ..vector import action_limits, scale_actions
+    from ..vector import scale_actions
+
+    core = venv.core
 
     class ShieldedVecEnv(VecEnvWrapper):
         def __init__(self) -> None:
             super().__init__(venv)
-            self.view = _SlotView(template, venv.num_envs)
-            self.proposals = _Proposals()
-            self.shield = ShieldedPolicy(self.proposals, self.view, motion)
-            self.limits = action_limits(template)
-            self.names = self.view.possible_agents
-            self.obs = np.zeros((venv.num_envs, template.obs_size), np.float32)
+            self.shield = ShieldedPolicy(None, core, motion)
+            self.limits = venv.limits
+            self.shape = (core.n_arenas, core.n_robots)
+            self.obs = np.zeros(self.shape + (core.obs_size,), np.float32)
 
         def reset(self) -> np.ndarray:
-            self.obs = self.venv.reset()
-            self.shield.reset(None)
-            return self.obs
+            obs = self.venv.reset()
+            self.obs = obs.reshape(self.obs.shape)
+            self.shield.reset(None, bounds=[s.arena.bounds() for s in core.scenarios])
+            return obs
 
         def step_async(self, actions: np.ndarray) -> None:
-            commands = scale_actions(np.asarray(actions, np.float64).reshape(-1, 3), self.limits)
-            mask = getattr(self.venv, "active", None)  # our VecEnvs mask failed robots' slots
-            active = np.flatnonzero(np.ones(len(commands), bool) if mask is None else mask)
-            names = [self.names[j] for j in active]
-            self.proposals.proposed = {a: commands[j] for a, j in zip(names, active, strict=True)}
-            safe = self.shield.act({a: self.obs[j] for a, j in zip(names, active, strict=True)})
-            out = np.zeros_like(commands)  # failed robots' slots: no command
-            if names:
-                out[active] = np.stack([safe[a] for a in names])
-            self.venv.step_async((out / self.limits).astype(np.float32))
+            proposed = scale_actions(np.asarray(actions, np.float64).reshape(-1, 3),
+                                     self.limits)
+            live = core.live
+            self.shield.propose(proposed.reshape(self.shape + (3,)))
+            safe = self.shield.act_array(self.obs, live)  # failed robots' slots: zero
+            self.venv.step_async((safe.reshape(-1, 3) / self.limits).astype(np.float32))
 
         def step_wait(self) -> Any:
             obs, rewards, dones, infos = self.venv.step_wait()
-            if dones.any():
-                self.shield.reset_robots(np.flatnonzero(dones))
-            self.obs = obs
+            ended = np.flatnonzero(dones.reshape(self.shape)[:, 0])
+            if ended.size:
+                self.shield.reset(None, ended,
+                                  bounds=[core.scenarios[a].arena.bounds() for a in ended])
+            self.obs = obs.reshape(self.obs.shape)
             return obs, rewards, dones, infos
 
     return ShieldedVecEnv()

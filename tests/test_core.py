@@ -1,4 +1,5 @@
-"""The batched env: many arenas in one pymunk Space, stepped as one, the same env as one arena."""
+"""The simulation core: many arenas in one pymunk Space, stepped as one; the PettingZoo env
+is its one-arena view, and an arena's run does not depend on the arenas beside it."""
 
 import dataclasses
 
@@ -6,10 +7,15 @@ import numpy as np
 import pytest
 
 from swarmsearch_env import SwarmSearchEnv
-from swarmsearch_env.batched import BatchedSwarmSearch
+from swarmsearch_env.config import EnvConfig
+from swarmsearch_env.core import SwarmCore
 from swarmsearch_env.scenario import CommsSpec, FaultSpec, get_scenario
 from swarmsearch_env.vector import make_vec_env
 from swarmsearch_env.world import World
+
+
+def core_of(scenario: object, n_arenas: int, **options: object) -> SwarmCore:
+    return SwarmCore(scenario, EnvConfig(**options), n_arenas)
 
 
 def single_step(env: SwarmSearchEnv, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -41,7 +47,8 @@ SCENARIOS = {
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_each_arena_is_the_single_env(name: str) -> None:
-    """Arena 0 is bit for bit the single env; arena 2 (offset in the Space) agrees to 1e-6.
+    """Arena 0 is bit for bit the single env of the same seed; arena 2 (offset in the Space),
+    restarted with episode seed 7, agrees to 1e-6 with the single env reset with seed 7.
 
     Each arena gets its own random commands, so the arenas also show they do not interact;
     random commands at full speed drive the robots into walls, boxes and each other.
@@ -49,15 +56,16 @@ def test_each_arena_is_the_single_env(name: str) -> None:
     scenario = SCENARIOS[name]
     options = dict(dead_agents="keep", max_time=15.0)
     singles = [SwarmSearchEnv(scenario, **options) for _ in range(2)]
-    batch = BatchedSwarmSearch(SwarmSearchEnv(scenario, **options), 3)
+    batch = core_of(scenario, 3, **options)
     obs_b = batch.reset(seed=0)
+    obs_b[2] = batch.reset_arenas([2], seeds=[7])[2]
     keep = neighbour_free(singles[0])
-    for arena, env in zip((0, 2), singles, strict=True):
-        obs, _ = env.reset(seed=0)
+    for seed, arena, env in zip((0, 7), (0, 2), singles, strict=True):
+        obs, _ = env.reset(seed=seed)
         np.testing.assert_array_equal(obs_b[arena][:, keep],
                                       np.stack([obs[a] for a in env.possible_agents])[:, keep])
     rng = np.random.default_rng(1)
-    high = singles[0]._high
+    high = singles[0].core.high
     contacts = 0
     for _ in range(100):
         commands = rng.uniform(-1.0, 1.0, (3, batch.n_robots, 3)) * high
@@ -65,7 +73,7 @@ def test_each_arena_is_the_single_env(name: str) -> None:
         obs0, rew0 = single_step(singles[0], commands[0])
         obs2, rew2 = single_step(singles[1], commands[2])
         np.testing.assert_array_equal(obs_b[0], obs0)
-        np.testing.assert_array_equal(rew_b[0], rew0.astype(np.float32))
+        np.testing.assert_array_equal(rew_b[0], rew0)
         np.testing.assert_allclose(obs_b[2][:, keep], obs2[:, keep], atol=1e-6)
         np.testing.assert_allclose(rew_b[2], rew2, atol=1e-6)
         contacts = singles[0].world.contacts.static_events.sum()
@@ -80,11 +88,11 @@ def test_each_arena_is_the_single_env(name: str) -> None:
 
 def test_a_restarted_arena_starts_like_a_fresh_env_and_leaves_the_others() -> None:
     env = SwarmSearchEnv("paper-arena", dead_agents="keep")
-    batch = BatchedSwarmSearch(SwarmSearchEnv("paper-arena", dead_agents="keep"), 2)
+    batch = core_of("paper-arena", 2)
     first = batch.reset(seed=0)
     rng = np.random.default_rng(0)
     for _ in range(30):
-        batch.step(rng.uniform(-1, 1, (2, 8, 3)) * env._high)
+        batch.step(rng.uniform(-1, 1, (2, 8, 3)) * env.core.high)
     poses_arena0 = batch.world.poses[:8].copy()
     energy_arena0 = batch.world.drive_state.energy[:8].copy()
     fresh = batch.reset_arenas(np.array([False, True]))
@@ -112,7 +120,7 @@ def test_same_seed_same_run_through_auto_resets() -> None:
 
 
 def test_bad_commands_raise_and_leave_the_physics_alone() -> None:
-    batch = BatchedSwarmSearch(SwarmSearchEnv("paper-arena", dead_agents="keep"), 2)
+    batch = core_of("paper-arena", 2)
     batch.reset(seed=0)
     poses = batch.world.poses.copy()
     commands = np.zeros((2, 8, 3))
@@ -127,21 +135,21 @@ def test_bad_commands_raise_and_leave_the_physics_alone() -> None:
     assert np.abs(batch.world.velocities[:, :2]).max() <= 1.0 + 1e-6
 
 
-def test_real_robots_are_refused() -> None:
+def test_real_robots_drive_one_arena() -> None:
     real = {"robot_1": "http://127.0.0.1:9"}  # never contacted: nothing is reset
-    template = SwarmSearchEnv("paper-arena", dead_agents="keep", real_robots=real)
-    with pytest.raises(ValueError, match="simulates only"):
-        BatchedSwarmSearch(template, 2)
-    venv = make_vec_env("paper-arena", 2, real_robots=real)  # one env per arena instead
-    assert type(venv).__name__ == "SwarmVecEnv"
-    with pytest.raises(ValueError, match="batched=True needs"):
-        make_vec_env("paper-arena", 2, real_robots=real, batched=True)
+    core = SwarmCore("paper-arena", EnvConfig(), 1, real_robots=real)
+    assert core.real_indices == [0] and core.real is not None
+    with pytest.raises(ValueError, match="real robots drive one arena"):
+        SwarmCore("paper-arena", EnvConfig(), 2, real_robots=real)
+    with pytest.raises(ValueError, match="real robots drive one arena"):
+        make_vec_env("paper-arena", 2, real_robots=real)
+    assert make_vec_env("paper-arena", 1, real_robots=real).core.real_indices == [0]
 
 
 def test_layouts_change_per_arena_and_the_sensors_see_the_new_boxes() -> None:
     venv = make_vec_env("random", 3, seed=0, n_robots=3, max_time=0.3, randomize_layout=True,
                         layout_pool=4)
-    batch = venv.batch
+    batch = venv.core
     venv.reset()
     venv.layout_pool.refresh = 1.0  # every draw builds a new layout
     names = [s.name for s in batch.scenarios]
@@ -247,10 +255,9 @@ def test_comms_delay_holds_reports_for_delay_steps() -> None:
 
 
 def test_restarting_one_arena_leaves_the_others_messages_in_flight() -> None:
-    template = SwarmSearchEnv(delayed(3), dead_agents="keep")
     runs = []
     for restart in (False, True):
-        batch = BatchedSwarmSearch(template, 2)
+        batch = core_of(delayed(3), 2)
         batch.reset(seed=0)
         commands = np.tile([0.3, 0.1, 0.0], (2, 8, 1))
         values = []
@@ -265,23 +272,23 @@ def test_restarting_one_arena_leaves_the_others_messages_in_flight() -> None:
 
 def test_a_restarted_arena_with_delayed_comms_is_the_single_env() -> None:
     env = SwarmSearchEnv(delayed(2), dead_agents="keep")
-    batch = BatchedSwarmSearch(SwarmSearchEnv(delayed(2), dead_agents="keep"), 2)
+    batch = core_of(delayed(2), 2)
     batch.reset(seed=0)
     rng = np.random.default_rng(2)
     for _ in range(7):
-        batch.step(rng.uniform(-1, 1, (2, 8, 3)) * env._high)
+        batch.step(rng.uniform(-1, 1, (2, 8, 3)) * env.core.high)
     first = batch.reset_arenas(np.array([True, False]))
     obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(first[0], np.stack([obs[a] for a in env.possible_agents]))
     for _ in range(20):
-        commands = rng.uniform(-1, 1, (2, 8, 3)) * env._high
+        commands = rng.uniform(-1, 1, (2, 8, 3)) * env.core.high
         obs_b, rew_b, _, _ = batch.step(commands)
         obs0, rew0 = single_step(env, commands[0])
         np.testing.assert_array_equal(obs_b[0], obs0)
 
 
 def test_an_ended_arena_is_held_until_it_is_restarted() -> None:
-    batch = BatchedSwarmSearch(SwarmSearchEnv("paper-arena", dead_agents="keep", max_time=0.5), 2)
+    batch = core_of("paper-arena", 2, max_time=0.5)
     batch.reset(seed=0)
     commands = np.tile([0.5, 0.0, 0.0], (2, 8, 1))
     for _ in range(5):
@@ -298,16 +305,8 @@ def test_an_ended_arena_is_held_until_it_is_restarted() -> None:
     assert done.tolist() == [False, True]
 
 
-def test_a_scenario_with_real_robots_falls_back_to_one_env_per_arena() -> None:
-    base = get_scenario("paper-arena")
-    robots = (dataclasses.replace(base.robots[0], kind="real", url="http://127.0.0.1:9"),
-              *base.robots[1:])
-    venv = make_vec_env(dataclasses.replace(base, robots=robots), 2)
-    assert type(venv).__name__ == "SwarmVecEnv"
-
-
 def test_reset_arenas_takes_indices_or_a_mask() -> None:
-    batch = BatchedSwarmSearch(SwarmSearchEnv("paper-arena", dead_agents="keep"), 4)
+    batch = core_of("paper-arena", 4)
     batch.reset(seed=0)
 
     def run(steps: int) -> None:
@@ -333,7 +332,7 @@ def test_commands_of_robots_that_are_not_live_are_ignored_not_validated() -> Non
     scenario = dataclasses.replace(get_scenario("open-arena"), faults=(
         FaultSpec(kind="dropout", robot="robot_2", time=0.1),))
     env = SwarmSearchEnv(scenario, dead_agents="keep", max_time=0.3)
-    batch = BatchedSwarmSearch(env, 2)
+    batch = SwarmCore(env.scenario, env.config, 2)
     batch.reset(seed=0)
     batch.step(np.zeros((2, 8, 3)))
     assert not batch.alive[:, 1].any()
@@ -348,3 +347,42 @@ def test_commands_of_robots_that_are_not_live_are_ignored_not_validated() -> Non
         batch.step(np.full((2, 8, 3), np.inf))
     with pytest.raises(ValueError, match="real numbers"):
         batch.step(np.full((2, 8, 3), "0.1"))
+
+
+@pytest.mark.parametrize("scenario", ["paper-interaction-4", "delayed-lossy"])
+def test_an_arena_runs_the_same_whatever_runs_beside_it(scenario: str) -> None:
+    """Arena 2's run, with every kind of step noise and packet loss, is bit for bit the same
+    in a core of 3, 6 or 20 arenas, whatever the other arenas do and whenever they restart."""
+    base = get_scenario("paper-interaction-4")
+    if scenario == "delayed-lossy":
+        base = dataclasses.replace(base, comms=CommsSpec(mode="swarm", delay_steps=2,
+                                                         packet_loss=0.3))
+    options = dict(max_time=15.0, localisation_noise=0.01, ir_noise_volts=0.02,
+                   fitness_noise=0.01)
+
+    def run(n_arenas: int) -> np.ndarray:
+        core = core_of(base, n_arenas, **options)
+        frames = [core.reset(seed=3)[2]]
+        mine = np.random.default_rng(1)
+        others = np.random.default_rng(n_arenas)
+        for step in range(120):
+            commands = others.uniform(-1, 1, (n_arenas, core.n_robots, 3)) * core.high
+            commands[2] = mine.uniform(-1, 1, (core.n_robots, 3)) * core.high
+            obs, *_ = core.step(commands)
+            frames.append(obs[2])
+            if step % 25 == 10:  # the others restart now and then
+                core.reset_arenas([a for a in range(n_arenas) if a != 2])
+        assert core.world.contacts.static_events.sum() > 0
+        return np.stack(frames)
+
+    first = run(3)
+    np.testing.assert_array_equal(first, run(6))
+    np.testing.assert_array_equal(first, run(20))
+
+
+def test_several_scenarios_one_per_arena() -> None:
+    core = SwarmCore(["paper-arena", "open-arena"], EnvConfig(n_robots=8), 3)
+    core.reset(seed=0)
+    assert [s.name for s in core.scenarios] == ["paper-arena", "open-arena", "paper-arena"]
+    with pytest.raises(ValueError, match="same robots, timing and comms"):
+        SwarmCore(["paper-arena", delayed(3)], EnvConfig(), 2)
