@@ -41,6 +41,7 @@ import numbers
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import gymnasium
 import numpy as np
 
 from .backends.fleet import PROXY_MODES, RealRobots
@@ -299,6 +300,25 @@ def action_bounds(params: RobotinoParams, action_type: str) -> np.ndarray:
         return np.full(3, params.battery_voltage)
     return np.array([params.max_linear_speed, params.max_linear_speed,
                      params.max_angular_speed])
+
+
+# ---------------------------------------------------------------------- actions of learners
+def action_limits(env: Any) -> np.ndarray:
+    """Elementwise largest action bound over the robots of a core or env, shape (3,)."""
+    if isinstance(env, SwarmCore):
+        return env.high.max(axis=0).astype(np.float32)
+    return np.max([env.action_space(a).high for a in env.possible_agents], axis=0)
+
+
+def unit_action_space() -> gymnasium.spaces.Box:
+    """The normalised action space ``[-1, 1]^3`` of the learned policies."""
+    return gymnasium.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+
+
+def scale_actions(actions: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Normalised actions (..., 3) in [-1, 1] to env commands: clip, then times the limits."""
+    return np.clip(actions, -1.0, 1.0) * limits
+
 
 
 # ---------------------------------------------------------------------- the core

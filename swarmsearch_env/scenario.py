@@ -633,8 +633,6 @@ def _check_faults(s: Scenario, source: str) -> None:
         if fault.duration is not None:
             _check_positive(source, f"{path}.duration", fault.duration)
         _check_params(source, f"{path}.params", fault.params, text=True)
-    from .faults import check_fault_specs  # here: faults imports this module
-
     check_fault_specs(s.faults, names, f"{source}: faults")
 
 
@@ -1589,3 +1587,77 @@ def get_scenario(name: str) -> Scenario:
         )
     source = f"{_PACKAGE}/scenarios/{name}.yaml"
     return _from_yaml_text(resource.read_text(encoding="utf-8"), source)
+
+
+# ---------------------------------------------------------------------- fault specs
+FAULT_KINDS = ("dropout", "comm_loss", "actuator", "sensor", "localisation")
+SENSOR_MODES = ("dead", "stuck", "noisy")
+_CHOICE_PARAMS = ("fraction", "count", "rate")  # how random robots are drawn
+_KIND_PARAMS: dict[str, tuple[str, ...]] = {
+    "dropout": (),
+    "comm_loss": ("packet_loss",),
+    "actuator": ("wheel", "factor"),
+    "sensor": ("sensors", "mode", "std"),
+    "localisation": ("drift", "angle"),
+}
+
+
+def _finite_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def check_fault_specs(specs: Sequence[FaultSpec], names: Sequence[str],
+                      source: str = "faults") -> None:
+    """Raise ScenarioError naming the fault and field if a spec cannot be injected."""
+    for k, spec in enumerate(specs):
+        where = f"{source}[{k}] ({spec.kind})"
+        if spec.kind not in FAULT_KINDS:
+            raise ScenarioError(f"{where}: unknown fault kind; known: {', '.join(FAULT_KINDS)}")
+        if spec.robot is not None and spec.robot not in names:
+            raise ScenarioError(f"{where}: names robot {spec.robot!r}, which is not in the "
+                                f"swarm ({', '.join(names)})")
+        params = dict(spec.params)
+        allowed = ("window", *_CHOICE_PARAMS, *_KIND_PARAMS[spec.kind])
+        unknown = sorted(set(params) - set(allowed))
+        if unknown:
+            raise ScenarioError(f"{where}: unknown params {unknown}; allowed: {list(allowed)}")
+        choices = [p for p in _CHOICE_PARAMS if p in params]
+        if len(choices) > 1 or (choices and spec.robot is not None):
+            raise ScenarioError(f"{where}: give one of robot, fraction, count or rate, got "
+                                f"{(['robot'] if spec.robot is not None else []) + choices}")
+        if "rate" in params and spec.time is not None:
+            raise ScenarioError(f"{where}: rate draws the times; do not give a time too")
+        if spec.kind == "dropout" and spec.duration is not None:
+            raise ScenarioError(f"{where}: a dropout is for good; it takes no duration")
+        _check_ranges(where, params)
+
+
+def _check_ranges(where: str, params: dict[str, Any]) -> None:
+    def bad(key: str, expected: str) -> ScenarioError:
+        return ScenarioError(f"{where}: params.{key} = {params[key]!r}, expected {expected}")
+
+    for key in ("fraction", "packet_loss"):
+        if key in params and not (_finite_number(params[key]) and 0.0 <= params[key] <= 1.0):
+            raise bad(key, "a number in [0, 1]")
+    for key in ("rate", "factor", "std", "drift"):
+        if key in params and not (_finite_number(params[key]) and params[key] >= 0.0):
+            raise bad(key, "a number >= 0")
+    if "count" in params and not (_finite_number(params["count"]) and params["count"] >= 0
+                                  and float(params["count"]).is_integer()):
+        raise bad("count", "a whole number >= 0")
+    if "wheel" in params and params["wheel"] not in (1, 2, 3):
+        raise bad("wheel", "1, 2 or 3")
+    if "angle" in params and not _finite_number(params["angle"]):
+        raise bad("angle", "a number (rad)")
+    if "mode" in params and params["mode"] not in SENSOR_MODES:
+        raise bad("mode", " or ".join(SENSOR_MODES))
+    if "sensors" in params:
+        sensors = params["sensors"]
+        sensors = sensors if isinstance(sensors, (tuple, list)) else (sensors,)
+        if not sensors or any(s not in range(1, 10) for s in sensors):
+            raise bad("sensors", "a list of sensor numbers 1-9")
+    if "window" in params:
+        w = params["window"]
+        if not (isinstance(w, (tuple, list)) and len(w) == 2 and all(_finite_number(x) for x in w)
+                and 0.0 <= w[0] <= w[1]):
+            raise bad("window", "[t0, t1] s with 0 <= t0 <= t1")

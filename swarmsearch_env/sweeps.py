@@ -83,8 +83,8 @@ from typing import Any
 import numpy as np
 
 from .config import EnvConfig, split_options
-from .faults import KINDS as FAULT_KINDS
 from .scenario import (
+    FAULT_KINDS,
     Scenario,
     ScenarioError,
     get_scenario,
@@ -339,7 +339,7 @@ def _beside(spec_path: Path, scenario: Any) -> Any:
 def check_spec(spec: SweepSpec, source: str = "<spec>") -> None:
     """Everything that can fail before an episode runs: scenarios, faults, policies, options."""
     from .env import SwarmSearchEnv
-    from .faults import check_fault_specs
+    from .scenario import check_fault_specs
 
     if not spec.cells() or not spec.seeds:
         raise SweepSpecError(f"{source}: empty grid or no seeds: the sweep would run nothing")

@@ -61,29 +61,21 @@ except ImportError as exc:
                         "env swarmsearch/SingleRobotSearch-v0)", exc) from exc
 
 from .config import EnvConfig, split_options
-from .core import SwarmCore, action_array, draw_random_layout, resolve_scenario
+from .core import (
+    SwarmCore,
+    action_array,
+    action_limits,
+    draw_random_layout,
+    resolve_scenario,
+    scale_actions,
+    unit_action_space,
+)
 from .env import SwarmSearchEnv
+from .policies import make_policy
 from .render import ArenaSnapshot, Renderer
 from .scenario import Scenario
 
 TRAIL_STEPS = 600  # poses of each arena kept for the frames' trails (a minute at 10 Hz)
-
-
-def action_limits(env: Any) -> np.ndarray:
-    """Elementwise largest action bound over the robots of a core or env, shape (3,)."""
-    if isinstance(env, SwarmCore):
-        return env.high.max(axis=0).astype(np.float32)
-    return np.max([env.action_space(a).high for a in env.possible_agents], axis=0)
-
-
-def unit_action_space() -> gymnasium.spaces.Box:
-    """The normalised action space ``[-1, 1]^3`` of the learned policies."""
-    return gymnasium.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-
-
-def scale_actions(actions: np.ndarray, limits: np.ndarray) -> np.ndarray:
-    """Normalised actions (..., 3) in [-1, 1] to env commands: clip, then times the limits."""
-    return np.clip(actions, -1.0, 1.0) * limits
 
 
 def check_slot_actions(actions: Any, num_envs: int, active: np.ndarray) -> np.ndarray:
@@ -453,8 +445,6 @@ class SingleRobotEnv(gymnasium.Env):
             self.action_space = self.env.action_space(agent)
         self.others: Any = None
         if others is not None:
-            from .policies import make_policy
-
             self.others = make_policy(others, self.env)
         self._obs: dict[str, np.ndarray] = {}
 

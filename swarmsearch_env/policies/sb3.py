@@ -4,7 +4,7 @@ One shared network drives every robot (parameter sharing, as trained on
 :class:`~swarmsearch_env.vector.SwarmVecEnv`): the observations of the robots
 present are stacked, the model predicts one action each, and a model trained
 on normalised actions (``[-1, 1]^3``) has them scaled to the robot's limits by
-:func:`~swarmsearch_env.vector.scale_actions`.
+:func:`~swarmsearch_env.core.scale_actions`.
 
     >>> policy = load_sb3_policy("runs/ppo/model.zip", env)
     >>> policy.reset(0); actions = policy.act(obs)
@@ -20,6 +20,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..core import action_limits, scale_actions
 from .base import MotionConfig, ObservationBatch, Policy, SwarmPolicy
 
 ALGORITHMS = ("ppo", "a2c", "sac", "td3")
@@ -36,8 +37,6 @@ class SB3Policy(Policy):
 
     def __init__(self, model: Any, env: Any, *, deterministic: bool = True,
                  max_speed: float | None = None) -> None:
-        from ..vector import action_limits
-
         obs_shape = tuple(model.observation_space.shape)
         if obs_shape != (env.obs_size,):
             raise ValueError(f"the model observes {obs_shape}, the env gives ({env.obs_size},): "
@@ -66,8 +65,6 @@ class SB3Policy(Policy):
         actions, _ = self.model.predict(obs, deterministic=self.deterministic)
         actions = np.asarray(actions, dtype=np.float32).reshape(len(agents), -1)
         if self.normalized:
-            from ..vector import scale_actions
-
             actions = scale_actions(actions, self.limits)
         if self.max_speed is not None:
             speed = np.linalg.norm(actions[:, :2], axis=1, keepdims=True)
@@ -132,8 +129,6 @@ def shielded_vec_env(venv: Any, motion: MotionConfig | None = None) -> Any:
     shield (clocks, motion and avoidance state, the new layout's walls).
     """
     from stable_baselines3.common.vec_env import VecEnvWrapper
-
-    from ..vector import scale_actions
 
     core = venv.core
 
