@@ -397,6 +397,10 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--workers", type=positive_int, default=None,
                        help="worker processes; 1 runs in this process (default: all cores, "
                             "or the Ray cluster's CPUs)")
+    sweep.add_argument("--arenas", type=positive_int, default=1,
+                       help="episodes of a cell run side by side in one simulation core per "
+                            "job (hand-written policies; several times faster per worker, "
+                            "the same rows to rounding; default: 1)")
     sweep.add_argument("--report", default=None,
                        help="folder for the report plot and table (default: no report)")
     sweep.set_defaults(func=_cmd_sweep)

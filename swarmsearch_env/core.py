@@ -408,17 +408,24 @@ class SwarmCore:
             laser_range=self.laser_spec.max_range if self.laser_spec is not None else np.inf,
             span=max(xmax - xmin, ymax - ymin))
         for x in played[1:]:
-            params = {r.name: make_params(r.preset, r.params) for r in x.robots}
-            timing = (x.timing.control_dt, x.timing.substeps) != (s.timing.control_dt,
-                                                                  s.timing.substeps)
-            if params != self.robot_params or timing or x.comms != s.comms:
-                raise ValueError(f"the scenarios of one core need the same robots, timing and "
-                                 f"comms: {x.name!r} differs from {s.name!r}")
+            self._check_like(x)
         self.arena_scenarios = [played[a % len(played)] for a in range(self.n_arenas)]
         self.scenarios = list(self.arena_scenarios)
         self.streams = ArenaStreams([np.random.default_rng() for _ in range(self.n_arenas)])
         self.world: World | None = None
         self.step_events: list[list[dict]] = [[] for _ in range(self.n_arenas)]
+
+    def _check_like(self, x: Scenario) -> None:
+        """ValueError unless ``x`` has the core's robots (names, parameters), timing, comms."""
+        s = self.scenario
+        if not isinstance(x, Scenario):
+            raise ValueError(f"expected a Scenario, got {x!r}")
+        params = {r.name: make_params(r.preset, r.params) for r in x.robots}
+        timing = (x.timing.control_dt, x.timing.substeps) != (s.timing.control_dt,
+                                                              s.timing.substeps)
+        if params != self.robot_params or timing or x.comms != s.comms:
+            raise ValueError(f"the scenarios of one core need the same robots, timing and "
+                             f"comms: {x.name!r} differs from {s.name!r}")
 
     # ------------------------------------------------------------------ reset
     def seed(self, seed: int) -> None:
@@ -501,7 +508,8 @@ class SwarmCore:
         raise ValueError(f"arenas must be a boolean mask of shape ({A},) or integer arena "
                          f"indices in [0, {A}), got {arenas!r}")
 
-    def reset_arenas(self, arenas: Any, seeds: Sequence[int] | None = None) -> np.ndarray:
+    def reset_arenas(self, arenas: Any, seeds: Sequence[int] | None = None,
+                     scenarios: Sequence[Scenario] | None = None) -> np.ndarray:
         """Restart some arenas in place (the others are left as they are).
 
         Args:
@@ -509,6 +517,8 @@ class SwarmCore:
             seeds: one episode seed per restarted arena, in arena order: arena ``a``
                 restarted with seed ``e`` plays from ``arena_stream(e)``, as a PettingZoo
                 env reset with ``seed=e`` does (its layout, fault plan and noise).
+            scenarios: one Scenario per restarted arena, in arena order, that it plays from
+                now on (same robots, timing and comms as the core's), instead of drawing one.
 
         Returns:
             (A, N, obs) observations; only the rows of the restarted arenas are new (the
@@ -525,8 +535,17 @@ class SwarmCore:
                                  f"arena, got {seeds!r}")
             for a, s in zip(which, seeds, strict=True):
                 self.streams.generators[a] = arena_stream(s)
+        given: dict[int, Scenario] = {}
+        if scenarios is not None:
+            which = np.flatnonzero(arenas).tolist()
+            if len(scenarios) != len(which):
+                raise ValueError(f"scenarios must be {len(which)} Scenarios, one per restarted "
+                                 f"arena, got {len(scenarios)}")
+            for a, x in zip(which, scenarios, strict=True):
+                self._check_like(x)
+                self.arena_scenarios[a] = given[a] = x
         for a in np.flatnonzero(arenas):
-            new = self._draw_scenario(a)
+            new = given[a] if a in given else self._draw_scenario(a)
             changed = new is not self.scenarios[a]
             self.world.reset_arena(a, new if changed else None)
             if changed:

@@ -145,6 +145,7 @@ def run_batched_episodes(
     preset: str | None = None,
     policy_params: Mapping[str, Any] | None = None,
     on_episode: Callable[[dict[str, Any]], None] | None = None,
+    scenarios: Sequence[Scenario] | None = None,
     **options: Any,
 ) -> list[dict[str, Any]]:
     """Episode metrics of hand-written ``policy`` for each of ``seeds``, in their order, run
@@ -159,7 +160,9 @@ def run_batched_episodes(
     is that of the single env: bit for bit in arena 0, and in the others to the rounding
     of the arenas' offsets in the shared Space (which contacts can grow); it does not
     depend on ``n_arenas`` beyond that, nor on the other episodes.
-    ``on_episode`` is called with each row as its episode ends.
+    ``on_episode`` is called with each row as its episode ends. ``scenarios`` (one per seed,
+    same robots, timing and comms) gives each episode its own scenario, e.g. a sweep's
+    per-seed placements or fault plans; ``scenario`` is then only the core's first.
     """
     from .core import batched_env
     from .policies import make_array_policy
@@ -167,6 +170,12 @@ def run_batched_episodes(
     seeds = [int(s) for s in seeds]
     if not seeds:
         return []
+    if scenarios is not None:
+        scenarios = list(scenarios)
+        if len(scenarios) != len(seeds):
+            raise ValueError(f"scenarios must be one per seed: {len(scenarios)} for "
+                             f"{len(seeds)} seeds")
+        scenario = scenarios[0]
     batch = batched_env(scenario, min(int(n_arenas), len(seeds)), **options)
     driver = make_array_policy(policy, batch, preset, **dict(policy_params or {}))
     A = batch.n_arenas
@@ -179,7 +188,9 @@ def run_batched_episodes(
 
     def start(arenas: list[int]) -> None:
         episodes = [next(queue) for _ in arenas]
-        fresh = batch.reset_arenas(arenas, seeds=[seeds[k] for k in episodes])
+        fresh = batch.reset_arenas(arenas, seeds=[seeds[k] for k in episodes],
+                                   scenarios=None if scenarios is None
+                                   else [scenarios[k] for k in episodes])
         obs[arenas] = fresh[arenas]
         driver.reset([seeds[k] for k in episodes], arenas=arenas,
                      bounds=[batch.scenarios[a].arena.bounds() for a in arenas])

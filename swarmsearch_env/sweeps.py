@@ -462,8 +462,6 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
 
     params = task["params"]
     start = time.perf_counter()
-    row: dict[str, Any] = {"key": task["key"], "sweep": task["sweep"], **flatten(params),
-                           **code_version()}
     try:
         scenario = task_scenario(params, task.get("scenario_yaml"))
         _, plumbing = split_options(params["env_options"])
@@ -471,26 +469,100 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
         policy = make_task_policy(params["policy"], env, params["policy_params"])
         result = run_episode(env, policy, int(params["seed"]))
         env.close()
-        metrics = dict(result.metrics)
-        metrics.pop("wall_time", None)
-        metrics.pop("policy", None)
-        metrics.pop("seed", None)
-        metrics["scenario_name"] = metrics.pop("scenario", scenario.name)
-        if row["n_robots"] is None:  # the scenario's own swarm: record its size
-            row["n_robots"] = metrics.get("n_robots")
-        metrics.pop("n_robots", None)
-        metrics["fault_events"] = metrics.pop("faults", [])
-        metrics["n_failed"] = len(metrics.get("failed", []))
-        metrics["n_faults"] = sum(e.get("phase") == "start" for e in metrics["fault_events"])
-        row["status"] = "ok"
-        row["error"] = None
-        for key, value in flatten(metrics).items():
-            row[key if key not in row else f"metric.{key}"] = value
+        row = _episode_row(task, result.metrics, scenario.name)
     except Exception as exc:  # one bad episode must not stop the sweep
-        row["status"] = "error"
-        row["error"] = f"{type(exc).__name__}: {exc}"
-        row["traceback"] = "".join(traceback.format_exception(exc)[-6:])
+        row = _failed_row(task, exc)
     row["wall_time"] = time.perf_counter() - start
+    return row
+
+
+def run_job(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Run the episodes of one job and return their rows, in order (see :func:`make_jobs`).
+
+    A job of one task is :func:`run_task`. A job of several (episodes of one cell, seeds
+    apart, with a hand-written policy) runs them side by side, one arena each, on one
+    :class:`~swarmsearch_env.core.SwarmCore`, the policy acting on arrays
+    (:func:`~swarmsearch_env.experiments.run_batched_episodes`). Each episode is seeded as
+    :func:`run_task` seeds it, and its row is that of :func:`run_task` to the rounding of
+    its arena's place in the shared pymunk Space (bit for bit for the job's first episode).
+    A job that raises runs its episodes again one by one, so that errors get their rows.
+    """
+    from .experiments import run_batched_episodes
+
+    if len(tasks) == 1 or not _batchable(tasks[0]["params"]):
+        return [run_task(task) for task in tasks]
+    first = tasks[0]["params"]
+    try:
+        scenarios = [task_scenario(t["params"], t.get("scenario_yaml")) for t in tasks]
+        params = dict(first["policy_params"])
+        preset = params.pop("preset", None)
+        metrics = run_batched_episodes(
+            first["policy"], [int(t["params"]["seed"]) for t in tasks], n_arenas=len(tasks),
+            preset=preset, policy_params=params, scenarios=scenarios,
+            config=task_env_config(first))
+    except Exception:  # the episodes again, alone: each error gets its own row
+        return [run_task(task) for task in tasks]
+    rows = []
+    for task, scenario, m in zip(tasks, scenarios, metrics, strict=True):
+        row = _episode_row(task, m, scenario.name)
+        row["wall_time"] = m.get("wall_time")
+        rows.append(row)
+    return rows
+
+
+def _batchable(params: Mapping[str, Any]) -> bool:
+    """Whether a cell's episodes can share a core: a hand-written policy, simulated robots."""
+    from .policies import POLICIES
+
+    _, plumbing = split_options(params["env_options"])
+    return params["policy"] in POLICIES and not plumbing
+
+
+def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[str, Any]]]:
+    """The tasks grouped into jobs of up to ``arenas`` episodes of one cell (same parameters
+    but the seed), in the order of their first task; ``arenas`` 1: one job per task."""
+    if arenas <= 1:
+        return [[t] for t in tasks]
+    cells: dict[str, list[dict[str, Any]]] = {}
+    for task in tasks:
+        cell = {k: v for k, v in task["params"].items() if k != "seed"}
+        cells.setdefault(task_key(cell), []).append(task)
+    jobs = [group[i:i + arenas] for group in cells.values()
+            for i in range(0, len(group), arenas)]
+    order = {t["key"]: k for k, t in enumerate(tasks)}
+    return sorted(jobs, key=lambda job: order[job[0]["key"]])
+
+
+def _episode_row(task: Mapping[str, Any], episode: Mapping[str, Any],
+                 scenario_name: str) -> dict[str, Any]:
+    """A sweep row of one episode's metrics (dicts flattened to dotted keys)."""
+    params = task["params"]
+    row: dict[str, Any] = {"key": task["key"], "sweep": task["sweep"], **flatten(params),
+                           **code_version()}
+    metrics = dict(episode)
+    for key in ("wall_time", "policy", "seed"):
+        metrics.pop(key, None)
+    metrics["scenario_name"] = metrics.pop("scenario", scenario_name)
+    if row["n_robots"] is None:  # the scenario's own swarm: record its size
+        row["n_robots"] = metrics.get("n_robots")
+    metrics.pop("n_robots", None)
+    metrics["fault_events"] = metrics.pop("faults", [])
+    metrics["n_failed"] = len(metrics.get("failed", []))
+    metrics["n_faults"] = sum(e.get("phase") == "start" for e in metrics["fault_events"])
+    row["status"] = "ok"
+    row["error"] = None
+    for key, value in flatten(metrics).items():
+        row[key if key not in row else f"metric.{key}"] = value
+    return row
+
+
+def _failed_row(task: Mapping[str, Any], exc: Exception) -> dict[str, Any]:
+    """The row of an episode that raised ``exc``."""
+    row: dict[str, Any] = {"key": task["key"], "sweep": task["sweep"],
+                           **flatten(task["params"]), **code_version()}
+    row["status"] = "error"
+    row["error"] = f"{type(exc).__name__}: {exc}"
+    row["traceback"] = "".join(traceback.format_exception(exc)[-6:])
     return row
 
 
@@ -637,16 +709,21 @@ class SweepSummary:
 
 def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
               backend: str = "local", workers: int | None = None, address: str | None = None,
-              progress: bool = True) -> SweepSummary:
+              progress: bool = True, arenas: int = 1) -> SweepSummary:
     """Run the episodes of ``spec`` missing from ``out`` and append their rows.
 
     ``workers`` defaults to all cores (local) or the cluster's CPUs (Ray); 1
     runs in this process. Local workers are spawned processes, so a script that
     calls this needs the usual ``if __name__ == "__main__":`` guard; they exit
-    when this process dies, however it dies (SIGKILL included).
+    when this process dies, however it dies (SIGKILL included). ``arenas`` > 1 runs up
+    to that many episodes of a cell side by side in one core per job (:func:`run_job`;
+    hand-written policies), several times faster per worker; their rows are the same to
+    the rounding of the arenas' places in the shared Space.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if isinstance(arenas, bool) or not isinstance(arenas, int) or arenas < 1:
+        raise ValueError(f"arenas must be an integer >= 1, got {arenas!r}")
     check_spec(spec)  # a hand-built spec gets the checks a YAML one had
     if backend == "ray":
         _import_ray()  # a clear error before the results file is touched
@@ -673,10 +750,11 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
 
         try:
             if todo:
+                jobs = make_jobs(todo, arenas)
                 if backend == "ray":
-                    _run_ray(todo, workers, address, on_row)
+                    _run_ray(jobs, workers, address, on_row)
                 else:
-                    _run_local(todo, workers or os.cpu_count() or 1, on_row)
+                    _run_local(jobs, workers or os.cpu_count() or 1, on_row)
         finally:
             bar.close()
         wall = time.perf_counter() - start
@@ -732,15 +810,16 @@ def _error_row(task: Mapping[str, Any], message: str) -> dict[str, Any]:
             **code_version(), "status": "error", "error": message, "wall_time": None}
 
 
-def _run_local(tasks: list[dict[str, Any]], workers: int,
+def _run_local(jobs: list[list[dict[str, Any]]], workers: int,
                on_row: Callable[[dict[str, Any]], None]) -> None:
-    """Spawned worker processes; a task whose process dies is retried alone, then recorded."""
+    """Spawned worker processes; a job whose process dies is retried alone, then recorded."""
     if workers <= 1:
-        for task in tasks:
-            on_row(run_task(task))
+        for job in jobs:
+            for row in run_job(job):
+                on_row(row)
         return
     with _single_threaded_children():
-        _run_pool(tasks, workers, on_row)
+        _run_pool(jobs, workers, on_row)
 
 
 @contextlib.contextmanager
@@ -795,36 +874,40 @@ def _pool(workers: int, context: Any) -> ProcessPoolExecutor:
                                initializer=_exit_with_parent, initargs=(os.getpid(),))
 
 
-def _run_pool(tasks: list[dict[str, Any]], workers: int,
+def _run_pool(jobs: list[list[dict[str, Any]]], workers: int,
               on_row: Callable[[dict[str, Any]], None]) -> None:
     context = multiprocessing.get_context("spawn")
-    queue = deque(tasks)
+    queue = deque(jobs)
     while queue:
-        suspects: list[dict[str, Any]] = []
+        suspects: list[list[dict[str, Any]]] = []
         pool = _pool(min(workers, len(queue)), context)
-        running: dict[Future, dict[str, Any]] = {}
+        running: dict[Future, list[dict[str, Any]]] = {}
         broken = False
         try:
             while (queue or running) and not (suspects or broken):
                 while queue and len(running) < 2 * workers and not broken:
-                    task = queue.popleft()
+                    job = queue.popleft()
                     try:
-                        running[pool.submit(run_task, task)] = task
+                        running[pool.submit(run_job, job)] = job
                     except BrokenProcessPool:
-                        queue.appendleft(task)
+                        queue.appendleft(job)
                         broken = True
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for future in finished:
-                    task = running.pop(future)
+                    job = running.pop(future)
                     try:
-                        on_row(future.result())
+                        rows = future.result()
                     except BrokenProcessPool:
-                        suspects.append(task)
-            suspects.extend(running.values())  # the pool broke: every running task is a suspect
+                        suspects.append(job)
+                        continue
+                    for row in rows:
+                        on_row(row)
+            suspects.extend(running.values())  # the pool broke: every running job is a suspect
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
-        for task in suspects:  # one at a time: a process that dies now was killed by its task
-            _run_alone(task, context, on_row)
+        for job in suspects:  # one task at a time: a process that dies now was killed by it
+            for task in job:
+                _run_alone(task, context, on_row)
 
 
 def _run_alone(task: dict[str, Any], context: Any,
@@ -850,7 +933,7 @@ def _import_ray() -> Any:
 RAY_MAX_RETRIES = 3  # a task whose worker process or node dies runs again, up to 3 times
 
 
-def _run_ray(tasks: list[dict[str, Any]], workers: int | None, address: str | None,
+def _run_ray(jobs: list[list[dict[str, Any]]], workers: int | None, address: str | None,
              on_row: Callable[[dict[str, Any]], None]) -> None:
     """Ray tasks on a running instance, a cluster at ``address``, or a new local instance.
 
@@ -875,27 +958,29 @@ def _run_ray(tasks: list[dict[str, Any]], workers: int | None, address: str | No
                      runtime_env={"env_vars": {"PYTHONPATH": path}})
         started = True
     try:
-        # run_task never raises (an episode's exception is its error row): retry only on
+        # run_job never raises (an episode's exception is its error row): retry only on
         # the loss of its worker or node, never on an exception
         remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES,
-                            retry_exceptions=False)(run_task)
+                            retry_exceptions=False)(run_job)
         version = code_version()  # the shipped code is the driver's
-        queue = deque(_with_scenario_files(tasks))
-        running: dict[Any, dict[str, Any]] = {}
+        queue = deque(_with_scenario_files(job) for job in jobs)
+        running: dict[Any, list[dict[str, Any]]] = {}
         while queue or running:
-            # two tasks per CPU in flight, counting the CPUs now (nodes come and go)
+            # two jobs per CPU in flight, counting the CPUs now (nodes come and go)
             slots = max(1, int(workers or ray.cluster_resources().get("CPU", 1)))
             while queue and len(running) < 2 * slots:
-                task = queue.popleft()
-                running[remote.remote(task)] = task
+                job = queue.popleft()
+                running[remote.remote(job)] = job
             finished, _ = ray.wait(list(running), num_returns=1)
             for ref in finished:
-                task = running.pop(ref)
+                job = running.pop(ref)
                 try:
-                    row = ray.get(ref)
+                    rows = ray.get(ref)
                 except ray.exceptions.RayError as exc:
-                    row = _error_row(task, f"ray: {type(exc).__name__}: {exc}"[:2000])
-                on_row({**row, **version} if shipped else row)
+                    rows = [_error_row(task, f"ray: {type(exc).__name__}: {exc}"[:2000])
+                            for task in job]
+                for row in rows:
+                    on_row({**row, **version} if shipped else row)
     finally:
         if started:
             ray.shutdown()
@@ -1111,7 +1196,8 @@ def main_sweep(args: Any) -> int:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     try:
         summary = run_sweep(spec, out, backend=args.backend, workers=workers,
-                            address=args.address, progress=True)
+                            address=args.address, progress=True,
+                            arenas=getattr(args, "arenas", 1))
     except RuntimeError as exc:  # Ray missing, results file locked by another sweep
         print(f"swarmsearch sweep: error: {exc}", file=sys.stderr)
         return 2
@@ -1139,6 +1225,8 @@ __all__ = [
     "load_sweep_spec",
     "main_sweep",
     "markdown_table",
+    "make_jobs",
+    "run_job",
     "run_sweep",
     "run_task",
     "summarize",

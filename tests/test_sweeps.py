@@ -583,3 +583,36 @@ def test_a_sweep_on_a_cluster_ships_its_code_and_survives_a_node_lost_mid_sweep(
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert all(r["status"] == "ok" for r in rows)
     assert by_key(rows) == by_key(uninterrupted.rows)
+
+
+def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> None:
+    """arenas > 1: a cell's episodes share one core; the rows are those of one env per
+    episode (outcomes equal, floats to rounding, the job's first bit for bit), faults and
+    per-seed placements included; a policy that is not hand-written runs alone."""
+    d = spec_dict(seeds=5, layout="per_seed", max_time=20.0, fault_window=[0.0, 3.0])
+    d["grid"] = {"scenario": "paper-arena", "n_robots": [4, 6], "policy": ["mechanical-pso",
+                                                                          STILL],
+                 "fault_kind": "dropout", "fault_fraction": [0.5]}
+    spec = sweep_spec_from_dict(d)
+    from swarmsearch_env.sweeps import make_jobs
+
+    jobs = make_jobs(spec.tasks(), 4)
+    assert sorted(len(j) for j in jobs) == [1, 1, 1, 1, 4, 4, 4, 4]
+    assert all(len({t["params"]["n_robots"] for t in j}) == 1 for j in jobs)
+    alone = by_key(run_sweep(spec, tmp_path / "a.jsonl", workers=1, progress=False).rows)
+    shared = run_sweep(spec, tmp_path / "b.jsonl", workers=2, progress=False, arenas=4)
+    assert shared.errors == 0
+    together = by_key(shared.rows)
+    assert set(together) == set(alone)
+    first_seeds = {j[0]["key"] for j in jobs}
+    for key, row in alone.items():
+        other = together[key]
+        assert (row["success"], row["search_time"], row["failed"], row["n_failed"]) == (
+            other["success"], other["search_time"], other["failed"], other["n_failed"])
+        for name, value in row.items():
+            if isinstance(value, float) and key not in first_seeds:
+                assert value == pytest.approx(other[name], rel=1e-6, abs=1e-9), name
+            elif name not in ("swarmsearch_version", "git_commit"):
+                assert value == other[name], name
+    with pytest.raises(ValueError, match="arenas"):
+        run_sweep(spec, tmp_path / "c.jsonl", workers=1, progress=False, arenas=0)
