@@ -14,13 +14,18 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from swarmsearch_env.scenario import Arena, RobotSpec, Scenario, get_scenario
 from swarmsearch_env.sensors import ArenaGeometry, IRSensors, IRSpec, StaticGeometry
 from swarmsearch_env.world import World
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from reference import ReferenceWorld  # noqa: E402  (the numpy drive: the tests' reference)
 
 
 def scenario_for(n: int) -> Scenario:
@@ -66,7 +71,7 @@ def main() -> None:
                              args.steps)
         world = World(scenario)
         motor = time_per_step(lambda w=world, c=commands: w.step(c), args.steps)
-        world_np = World(scenario, compiled=False)
+        world_np = ReferenceWorld(scenario)
         motor_np = time_per_step(lambda w=world_np, c=commands: w.step(c), args.steps)
 
         everything = time_per_step(full_step([scenario], commands), args.steps)

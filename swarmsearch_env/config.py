@@ -170,8 +170,16 @@ class EnvConfig:
 
     @classmethod
     def build(cls, config: EnvConfig | None = None, **options: Any) -> EnvConfig:
-        """``config`` (default: the defaults) with ``options`` (its field names) replacing
-        its fields; a TypeError (as for any unknown keyword) names an unknown option."""
+        """A config from another and keywords.
+
+        Args:
+            config: the base (default: the defaults).
+            **options: field names and values replacing the base's (checked again).
+
+        Returns:
+            The config; an unknown option is a TypeError (as for any unknown keyword)
+            naming it, a bad value a ValueError naming the field.
+        """
         unknown = sorted(set(options) - set(cls.field_names()))
         if unknown:
             raise TypeError(f"unknown env option(s) {unknown}; the options are "

@@ -1,11 +1,12 @@
-"""One physics substep of every robot's drive, compiled with numba when it is installed.
+"""One physics substep of every robot's drive, compiled with numba (a core dependency).
 
 The same model as :class:`swarmsearch_env.robotino.DriveModel` (set-point
 delay, sense, onboard PI, DC motor eqs. 9-13, traction limit, micro-steps with
 the free-body prediction, eqs. 1 and 6-7 for the body force), fused into one
 pass over the robots. At 8 robots the numpy version
 spends ~90 % of a substep in the overhead of ~50 small array operations; the
-fused kernel removes it. ``DriveModel`` stays the reference: tests check that
+fused kernel removes it. ``DriveModel`` stays the reference: tests check (with the
+numpy substeps of tests/reference.py) that
 both give the same trajectories.
 """
 
@@ -14,11 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-try:  # numba is a core dependency, but the package still works without it
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    njit = None
+from numba import njit
 
 # columns of the per-robot parameter matrix
 (R_WHEEL, GEAR, K_T, K_M, RES, IND, K_L, K_C, U_MAX, KP, KI, J_WHEEL, F_TRACTION,
@@ -161,4 +158,4 @@ def _substep(rows, alpha_trig, params, setpoints, use_pi, active, current_scale,
         out[i, 2] = torque
 
 
-substep = njit(cache=True, nogil=True)(_substep) if njit is not None else None
+substep = njit(cache=True, nogil=True)(_substep)

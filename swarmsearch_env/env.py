@@ -283,6 +283,16 @@ class SwarmSearchEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[
         dict[str, np.ndarray], dict[str, dict]
     ]:
+        """Start an episode.
+
+        Args:
+            seed: None (continue the env's stream) or an integer >= 0: the episode's
+                random layout, fault plan and noise (:func:`~.core.arena_stream`).
+            options: None or a dict; no keys are understood yet (a warning names them).
+
+        Returns:
+            Observations and infos, by agent.
+        """
         if options is not None:
             if not isinstance(options, Mapping):
                 raise ValueError(f"reset options must be a dict or None, got "
@@ -348,6 +358,15 @@ class SwarmSearchEnv(ParallelEnv):
     def step(self, actions: Mapping[str, Any]) -> tuple[
         dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]
     ]:
+        """Advance one control period.
+
+        Args:
+            actions: agent -> ``[vx, vy, omega]`` (or motor volts), for every live agent.
+
+        Returns:
+            Observations, rewards, terminations, truncations and infos, by agent; the infos
+            carry the step's events, and ``"episode"`` (the metrics) when it ends.
+        """
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         if not self.agents:
@@ -408,12 +427,14 @@ class SwarmSearchEnv(ParallelEnv):
 
     # ----------------------------------------------------------------- state, render
     def state(self) -> np.ndarray:
+        """(7 N + 3,) float32: every robot's pose, velocity, alive flag; target; time."""
         world = self.world
         parts = [world.poses.ravel(), world.velocities.ravel(), self.alive.astype(float),
                  self.field.target, [self.time]]
         return np.concatenate(parts).astype(np.float32)
 
     def render(self) -> np.ndarray | None:
+        """The frame (H, W, 3) uint8 in "rgb_array" mode; shown in a window in "human"."""
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode")
             return None
@@ -450,7 +471,17 @@ for _name in EnvConfig.field_names():  # max_time, n_robots: the env's own, in e
 
 
 def parallel_env(scenario: str | Any = "paper-arena", **options: Any) -> SwarmSearchEnv:
-    """The swarm search env as a PettingZoo ParallelEnv (the usual entry point)."""
+    """The swarm search env as a PettingZoo ParallelEnv (the usual entry point).
+
+    Args:
+        scenario: a scenario name (``swarmsearch scenarios``), "random" or a Scenario.
+        **options: the fields of :class:`~.config.EnvConfig` (``max_time=60``, ...),
+            ``config=``, and the rendering and real-robot arguments of
+            :class:`SwarmSearchEnv`.
+
+    Returns:
+        The :class:`SwarmSearchEnv`.
+    """
     return SwarmSearchEnv(scenario, **options)
 
 

@@ -68,8 +68,17 @@ def run_episode(
 ) -> EpisodeResult:
     """Run one episode of ``policy`` on ``env`` from ``reset(seed)`` to its end.
 
-    ``on_step`` is called after every step; ``progress`` shows a bar over the steps on
-    stderr (it ends where the episode ends).
+    Args:
+        env: the PettingZoo env.
+        policy: a :class:`~.policies.Policy` (reset with ``seed`` too).
+        seed: the episode's seed.
+        record_frames: keep every ``frame_every``-th rendered frame (``render_mode``
+            "rgb_array").
+        on_step: called with the env after every step.
+        progress: a bar over the steps on stderr (it ends where the episode ends).
+
+    Returns:
+        The :class:`EpisodeResult`: metrics, times, poses, velocities, frames.
     """
     from tqdm import tqdm
 
@@ -149,7 +158,20 @@ def run_batched_episodes(
     **options: Any,
 ) -> list[dict[str, Any]]:
     """Episode metrics of hand-written ``policy`` for each of ``seeds``, in their order, run
-    ``n_arenas`` at a time on the batched env; an arena that ends restarts with the next seed.
+    ``n_arenas`` at a time on one core; an arena that ends restarts with the next seed.
+
+    Args:
+        policy: a hand-written policy's name (:data:`~.policies.POLICIES`).
+        seeds: the episodes' seeds.
+        scenario: the scenario (or see ``scenarios``).
+        n_arenas: episodes side by side.
+        preset, policy_params: as :func:`~.policies.make_policy` takes them.
+        on_episode: called with each row as its episode ends.
+        scenarios: one Scenario per seed (see below).
+        **options: the fields of :class:`~.config.EnvConfig`, or ``config=``.
+
+    Returns:
+        One metrics row per seed, in the order of ``seeds``.
 
     ``preset`` and ``policy_params`` as :func:`~swarmsearch_env.policies.make_policy` takes
     them; ``options`` are the env's (:class:`~swarmsearch_env.config.EnvConfig` fields, e.g.

@@ -1496,7 +1496,14 @@ def _from_yaml_text(text: str, source: str) -> Scenario:
 
 
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
-    """Read and validate a scenario YAML file (a SafeLoader only, see StrictSafeLoader)."""
+    """Read and validate a scenario YAML file (a SafeLoader only, see StrictSafeLoader).
+
+    Args:
+        path: the file.
+
+    Returns:
+        The Scenario; a malformed file raises ScenarioError naming the file and the field.
+    """
     return _from_yaml_text(Path(path).read_text(encoding="utf-8"), str(path))
 
 
@@ -1553,7 +1560,14 @@ SUITES: dict[str, tuple[str, ...]] = {
 
 
 def get_suite(name: str) -> tuple[str, ...]:
-    """The scenario names of benchmark suite ``name`` (see SUITES); ValueError if unknown."""
+    """The scenario names of a benchmark suite.
+
+    Args:
+        name: a key of :data:`SUITES` ("paper", "hard").
+
+    Returns:
+        The names, in the suite's order; an unknown suite raises ValueError.
+    """
     if name not in SUITES:
         known = ", ".join(sorted(SUITES))
         raise ValueError(f"unknown suite {name!r}; {_suggest(name, list(SUITES))}known suites: "
@@ -1575,7 +1589,14 @@ def list_scenarios() -> list[str]:
 
 
 def get_scenario(name: str) -> Scenario:
-    """A shipped scenario by name, or a scenario file by path (*.yaml, *.yml or a file)."""
+    """A shipped scenario by name, or a scenario file by path.
+
+    Args:
+        name: a name of :func:`list_scenarios`, or the path of a *.yaml / *.yml file.
+
+    Returns:
+        The Scenario; an unknown name raises ScenarioError suggesting the nearest.
+    """
     if name.endswith((".yaml", ".yml")) or Path(name).is_file():
         return load_scenario(name)
     resource = _scenario_dir().joinpath(f"{name}.yaml")

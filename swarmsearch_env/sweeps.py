@@ -712,6 +712,18 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
               progress: bool = True, arenas: int = 1) -> SweepSummary:
     """Run the episodes of ``spec`` missing from ``out`` and append their rows.
 
+    Args:
+        spec: the sweep.
+        out: the results file (JSON lines; default: the spec's ``out``, else NAME.jsonl).
+        backend: "local" (spawned processes) or "ray".
+        workers: processes or Ray CPUs (see below).
+        address: a Ray cluster's HEAD:PORT.
+        progress: a progress bar on stderr.
+        arenas: episodes of a cell side by side per job (see below).
+
+    Returns:
+        The :class:`SweepSummary` (counts, wall time, the spec's rows).
+
     ``workers`` defaults to all cores (local) or the cluster's CPUs (Ray); 1
     runs in this process. Local workers are spawned processes, so a script that
     calls this needs the usual ``if __name__ == "__main__":`` guard; they exit

@@ -30,15 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 import pymunk.batch as pmb
+from numba import njit
 
 from . import drive_kernel
 from .robotino import DriveModel, DriveState, RobotinoParams, make_params
 from .scenario import Scenario
-
-try:  # numba is a core dependency, but the package still works without it
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    njit = None
 
 WALL_THICKNESS = 0.2  # m, walls are boxes outside the arena so nothing tunnels through
 ROBOT_FRICTION = 0.3  # bumper strip against walls, obstacles and other robots (unconfirmed)
@@ -184,31 +180,7 @@ def _count_contacts(ints, columns, sorted_ids, robot_of_sorted, static_events, r
                     static_events[i] += 1
 
 
-def _count_contacts_numpy(ints, columns, sorted_ids, robot_of_sorted, static_events,
-                          robot_events, touching, touched) -> None:
-    """The same bookkeeping as ``_count_contacts``, in numpy (when numba is missing)."""
-    rows = ints.reshape(-1, 4)
-    rows = rows[rows[:, columns[3]] != 0]
-    index = []
-    for side in range(2):
-        key = rows[:, columns[side]]
-        j = np.minimum(np.searchsorted(sorted_ids, key), max(sorted_ids.size - 1, 0))
-        index.append(np.where(sorted_ids[j] == key, robot_of_sorted[j], -1))
-    a, b = index
-    first = rows[:, columns[2]] != 0
-    both = (a >= 0) & (b >= 0)
-    n = touching.size
-    touching[:] = 0
-    for side in (a, b):
-        mine = side >= 0
-        touching += np.bincount(side[mine], minlength=n)
-        robot_events += np.bincount(side[mine & both & first], minlength=n)
-        static_events += np.bincount(side[mine & ~both & first], minlength=n)
-    touched |= touching > 0
-
-
-count_contacts = (njit(cache=True, nogil=True)(_count_contacts) if njit is not None
-                  else _count_contacts_numpy)
+count_contacts = njit(cache=True, nogil=True)(_count_contacts)
 
 
 @dataclass
@@ -241,7 +213,6 @@ class World:
         params: Sequence[RobotinoParams] | None = None,
         *,
         full_electrical: bool = False,
-        compiled: bool | None = None,
     ) -> None:
         scenarios = (scenario,) if isinstance(scenario, Scenario) else tuple(scenario)
         if not scenarios:
@@ -271,13 +242,8 @@ class World:
         self.drive_state = DriveState.zeros(self.n_robots, self.drive.history_length(self.dt))
         # (N,) drive updates per substep: more than one where a speed loop is faster than it
         self.micro_steps = self.drive.micro_steps(self.dt)
-        # the fused, compiled substep (drive_kernel) when numba is there; the numpy
-        # DriveModel otherwise, or when compiled=False (the reference implementation)
-        if compiled is None:
-            compiled = drive_kernel.substep is not None
-        if compiled and drive_kernel.substep is None:
-            raise ValueError("compiled=True needs numba, which is not installed")
-        self.compiled = bool(compiled)
+        # the fused, compiled substep (drive_kernel); the numpy DriveModel stepping the same
+        # equations is the tests' reference (tests/reference.py)
         self._kernel_params = drive_kernel.parameter_matrix(self.drive)
         alpha = self.drive.alpha  # cos and sin of the wheel angles, for the kernel
         self._alpha_trig = np.ascontiguousarray(np.stack([np.cos(alpha), np.sin(alpha)], -1))
@@ -551,49 +517,7 @@ class World:
         if self._rigid_touching is not None:  # real robots against walls and each other
             c.touching += self._rigid_touching
 
-    def _substeps_numpy(self, setpoints: np.ndarray | None, held_voltage: np.ndarray | None,
-                        mask: np.ndarray) -> None:
-        """The control period as substeps of the numpy DriveModel (the reference)."""
-        drive, state, dt = self.drive, self.drive_state, self.dt
-        alpha, wheel_distance = drive.alpha, drive.wheel_distance
-        micro = self.micro_steps
-        h = (dt / micro)[:, None]  # (N, 1) each robot's drive update
-        uniform = bool(np.all(micro == micro[0]))
-        out = self._force_rows()
-        for _ in range(self.substeps):
-            rows = self._read_motion()
-            # rows of S_g, eq. (1): wheel i drives along (-sin(phi + alpha_i), cos(phi + alpha_i))
-            angle = rows[:, 0:1] + alpha
-            sin_a, cos_a = np.sin(angle), np.cos(angle)
-            contact = cos_a * rows[:, 2:3] - sin_a * rows[:, 1:2] + wheel_distance * rows[:, 3:4]
-            if setpoints is not None:
-                delayed = drive.delayed_setpoints(state, setpoints, dt)
-            f_sum = np.zeros_like(contact)
-            updates = int(micro.max())
-            for m in range(updates):
-                # robots with fewer updates than this one are done: their state is kept
-                done = None if uniform else micro <= m
-                kept = state.copy() if done is not None and done.any() else None
-                drive.sense(state, contact)
-                if setpoints is None:
-                    voltage = held_voltage
-                else:
-                    voltage = drive.controller_voltages(state, delayed, h)
-                f_wheel = drive.step(state, voltage, contact, h, active=mask)
-                if kept is not None:
-                    _restore(state, kept, done)
-                    f_wheel = np.where(done[:, None], 0.0, f_wheel)
-                f_sum += f_wheel
-                if m + 1 < updates:  # the body answers the forces as a free body till the next
-                    contact = contact + h * np.einsum("nij,nj->ni", drive.coupling, f_wheel)
-            f_wheel = f_sum / micro[:, None]
-            # S_g^T f: the global force and torque of eqs. (6)-(7) in one product
-            out[:, 0] = -np.einsum("ij,ij->i", sin_a, f_wheel)
-            out[:, 1] = np.einsum("ij,ij->i", cos_a, f_wheel)
-            out[:, 2] = np.einsum("ij,ij->i", wheel_distance * self._ones, f_wheel)
-            self._apply_and_step(out)
-
-    def _substeps_compiled(self, inputs: np.ndarray, use_pi: bool, mask: np.ndarray) -> None:
+    def _substeps(self, inputs: np.ndarray, use_pi: bool, mask: np.ndarray) -> None:
         """The control period as substeps of the fused drive kernel (same model, compiled)."""
         state, dt = self.drive_state, self.dt
         scale = self.drive.current_scale if self.drive.current_scale is not None else self._ones
@@ -644,11 +568,8 @@ class World:
             # a stopped drive holds the wheels at zero speed
             setpoints = np.where(mask[:, None], setpoints, 0.0)
         self.contacts.touched[:] = False
-        if self.compiled:
-            self._substeps_compiled(held_voltage if setpoints is None else setpoints,
-                                    setpoints is not None, mask)
-        else:
-            self._substeps_numpy(setpoints, held_voltage, mask)
+        self._substeps(held_voltage if setpoints is None else setpoints, setpoints is not None,
+                       mask)
         self.time += self.control_dt
         self._read_state()
         if not np.all(np.isfinite(self.poses)):  # defensive: never hand NaN state onward

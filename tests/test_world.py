@@ -5,18 +5,20 @@ import sys
 
 import numpy as np
 import pytest
+from reference import ReferenceWorld, count_contacts_numpy
 
 from swarmsearch_env.robotino import make_params
 from swarmsearch_env.scenario import Box, RobotSpec, Scenario, Timing
 from swarmsearch_env.world import World
 
 
-def make_world(poses, obstacles=(), substeps=5, params=None, **kw) -> World:
-    """A world of robots at ``poses``; ``kw`` go to World (compiled, full_electrical)."""
+def make_world(poses, obstacles=(), substeps=5, params=None, compiled=True, **kw) -> World:
+    """A world of robots at ``poses``; ``compiled=False``: the numpy reference World
+    (tests/reference.py); ``kw`` go to World (full_electrical)."""
     robots = tuple(RobotSpec(name=f"robot_{i + 1}", pose=tuple(p)) for i, p in enumerate(poses))
     scenario = Scenario(name="test", robots=robots, obstacles=tuple(obstacles),
                         timing=Timing(substeps=substeps))
-    return World(scenario, params=params, **kw)
+    return (World if compiled else ReferenceWorld)(scenario, params=params, **kw)
 
 
 def run(world: World, command, steps: int) -> None:
@@ -246,11 +248,11 @@ def speed_trace(params, command, steps: int, **kw) -> tuple[np.ndarray, np.ndarr
     return np.array(speeds), np.array(poses)
 
 
-def make_fast_world(params, **kw) -> World:
+def make_fast_world(params, compiled=True, **kw) -> World:
     """One robot, control period = one 20 ms substep (the default substep length)."""
     robots = (RobotSpec(name="robot_1", pose=(0.0, 0.0, 0.3)),)
     scenario = Scenario(name="t", robots=robots, timing=Timing(control_dt=0.02, substeps=1))
-    return World(scenario, params=[params], **kw)
+    return (World if compiled else ReferenceWorld)(scenario, params=[params], **kw)
 
 
 def trace(world: World, command, steps: int) -> np.ndarray:
@@ -378,7 +380,7 @@ def test_contacts_of_real_robots_are_counted(compiled_counts, monkeypatch) -> No
     import swarmsearch_env.world as world_module
 
     if not compiled_counts:
-        monkeypatch.setattr(world_module, "count_contacts", world_module._count_contacts_numpy)
+        monkeypatch.setattr(world_module, "count_contacts", count_contacts_numpy)
     robots = (RobotSpec(name="robot_1", pose=(1.0, 0.0, 0.0), kind="real", url="http://a"),
               RobotSpec(name="robot_2", pose=(0.0, 1.0, 0.0), kind="real", url="http://b"),
               RobotSpec(name="robot_3", pose=(0.0, -1.0, 0.0)))
@@ -401,7 +403,7 @@ def test_contact_counting_skips_arbiters_without_contact_points(compiled_counts)
     import swarmsearch_env.world as world_module
 
     count = (world_module.count_contacts if compiled_counts
-             else world_module._count_contacts_numpy)
+             else count_contacts_numpy)
     cols = world_module._ARBITER_COLUMNS
     ids = np.array([100, 200, 300], dtype=np.uintp)  # robots 0, 1, 2; 999 is the static body
 

@@ -136,11 +136,18 @@ def make_config(name: str, preset: str | None = None, **params: Any) -> Any:
 
 
 def make_policy(name: str, env: Any, preset: str | None = None, **params: Any) -> Policy:
-    """Build policy ``name`` (a key of :data:`POLICIES`) for ``env`` with config ``params``.
+    """Build policy ``name`` for one arena (``act`` on dicts of agents).
 
-    ``preset`` (a key of :data:`PRESETS` for that policy, e.g. ``"paper"`` for mechanical
-    PSO) sets the config first; ``params`` override it. ``"ppo:PATH"`` (or a2c, sac, td3)
-    loads a stable-baselines3 model as a policy.
+    Args:
+        name: a key of :data:`POLICIES`, or ``"ppo:PATH"`` (a2c, sac, td3) for a
+            stable-baselines3 model (a file, or a model shipped with the package).
+        env: the PettingZoo env (or anything :meth:`~.base.SwarmSpec.of` takes).
+        preset: a key of :data:`PRESETS` for that policy (e.g. ``"paper"`` for mechanical
+            PSO), setting the config first.
+        **params: config fields, overriding the preset's (checked, naming the option).
+
+    Returns:
+        The policy; ``reset(seed)`` then ``act(observations)``.
     """
     algo, sep, path = name.partition(":")
     if sep and algo in ("ppo", "a2c", "sac", "td3"):
@@ -159,12 +166,17 @@ def make_array_policy(name: str, batch: Any, preset: str | None = None,
                       **params: Any) -> SwarmPolicy:
     """Hand-written policy ``name`` for the A arenas x N robots of ``batch``, acting on arrays.
 
-    ``batch`` is a :class:`~swarmsearch_env.core.SwarmCore` (or a
-    :class:`~.base.SwarmSpec`); ``preset`` and ``params`` as :func:`make_policy` takes them.
-    The policy's ``reset(seed, arenas=None)`` restarts all or some arenas (arena ``a`` seeded
-    ``seed + a``, or one seed per restarted arena), ``act_array(obs, active)`` maps (A, N, obs)
-    observations to the (A, N, 3) commands ``batch.step`` takes. Arena ``a`` with seed ``s``
-    acts as ``make_policy(name, env)`` reset with ``s`` on a single env of that arena.
+    Args:
+        name: a key of :data:`POLICIES`.
+        batch: a :class:`~swarmsearch_env.core.SwarmCore` (or a :class:`~.base.SwarmSpec`).
+        preset, **params: as :func:`make_policy` takes them.
+
+    Returns:
+        The policy: ``reset(seed, arenas=None)`` restarts all or some arenas (arena ``a``
+        seeded ``seed + a``, or one seed per restarted arena), ``act_array(obs, active)``
+        maps (A, N, obs) observations to the (A, N, 3) commands ``batch.step`` takes. Arena
+        ``a`` with seed ``s`` acts as ``make_policy(name, env)`` reset with ``s`` on a
+        single env of that arena.
     """
     if name not in POLICIES:
         raise ValueError(f"unknown hand-written policy {name!r}; known: {sorted(POLICIES)} "
