@@ -250,3 +250,25 @@ def test_single_robot_env_refuses_non_finite_actions() -> None:
     env.reset(seed=0)
     with pytest.raises(ValueError, match="robot_1"):
         env.step(np.array([np.inf, 0.0, 0.0]))
+
+
+def test_the_vec_env_is_a_view_of_its_core_bit_for_bit() -> None:
+    """The slots are the core's arrays: the same seed and commands give the same numbers,
+    auto-resets included (a restarted arena continues its own stream)."""
+    from swarmsearch_env.config import EnvConfig
+    from swarmsearch_env.core import SwarmCore
+
+    options = dict(max_time=1.0, localisation_noise=0.01, ir_noise_volts=0.02)
+    venv = make_vec_env("paper-interaction-4", 3, seed=4, normalize_actions=False, **options)
+    core = SwarmCore("paper-interaction-4", EnvConfig(**options), 3)
+    np.testing.assert_array_equal(venv.reset(), core.reset(seed=4).reshape(12, -1))
+    rng = np.random.default_rng(0)
+    for _ in range(25):  # past two auto-resets
+        commands = rng.uniform(-0.3, 0.3, (3, 4, 3))
+        obs, rewards, dones, _ = venv.step(commands.reshape(12, 3).astype(np.float32))
+        want, reward, done, _ = core.step(commands.astype(np.float32))
+        if done.any():
+            want[done] = core.reset_arenas(done)[done]
+        np.testing.assert_array_equal(obs, want.reshape(12, -1))
+        np.testing.assert_array_equal(rewards, reward.reshape(-1).astype(np.float32))
+        np.testing.assert_array_equal(dones, np.repeat(done, 4))
