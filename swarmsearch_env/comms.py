@@ -17,6 +17,7 @@ from collections import deque
 
 import numpy as np
 
+from .cells import BRUTE_FORCE_MAX, bin_points, box_pad, cell_of
 from .scenario import CommsSpec
 
 try:  # numba is a core dependency, but the package still works without it
@@ -230,31 +231,142 @@ def nearest_neighbours(
 
 
 def _nearest(positions, velocities, present, comm_range, out):  # pragma: no cover - compiled
-    """The k nearest present robots within range of every robot of every arena, into ``out``."""
+    """The k nearest present robots within range of every robot of every arena, into ``out``.
+
+    Arenas of more than ``BRUTE_FORCE_MAX`` robots are binned into a grid (``cells``) and
+    searched ring of cells by ring outwards from each robot's cell, until the rings searched
+    hold every robot that could be nearer than the k-th found (or within range): O(N k) per
+    arena for spread robots rather than O(N^2). The result is the pair-by-pair search's
+    (``_nearest_all_pairs``, run for the small arenas) bit for bit: the same distances,
+    computed alike, ordered by (distance, index).
+    """
     n_arenas, n = positions.shape[0], positions.shape[1]
-    k = out.shape[2]
+    m_max = min(out.shape[2], n - 1)
+    if m_max <= 0:
+        return
     distance = np.empty(n)
+    if n <= BRUTE_FORCE_MAX:  # small arenas: no grid to build
+        for a in range(n_arenas):
+            _nearest_all_pairs(positions, velocities, present, comm_range, out, a, distance)
+        return
+    use = np.empty(n, np.bool_)
+    items = np.empty(n, np.int64)
+    start = np.empty(n // 2 + 2, np.int64)  # room for n // 2 + 1 cells
+    near_d = np.empty(m_max)  # the nearest found so far, by (distance, index)
+    near_j = np.empty(m_max, np.int64)
     for a in range(n_arenas):
+        n_use = 0
+        for j in range(n):
+            use[j] = (present[a, j] and math.isfinite(positions[a, j, 0])
+                      and math.isfinite(positions[a, j, 1]))  # the others are never neighbours
+            n_use += use[j]
+        x0 = y0 = inv = 0.0
+        nx = ny = 0
+        if n_use > 0 and comm_range >= 0.0:  # else NaN range or nobody to find: pair by pair
+            # about two robots a cell over the robots' bounding box
+            x0, y0, inv, nx, ny = bin_points(positions[a], use, 0.0, n_use // 2 + 1, items,
+                                             start)
+        if nx == 0:
+            _nearest_all_pairs(positions, velocities, present, comm_range, out, a, distance)
+            continue
         for i in range(n):
-            for j in range(n):
-                dx = positions[a, j, 0] - positions[a, i, 0]
-                dy = positions[a, j, 1] - positions[a, i, 1]
-                d = math.sqrt(dx * dx + dy * dy)
-                usable = j != i and present[a, j] and d <= comm_range
-                distance[j] = d if usable else math.inf
-            for m in range(min(k, n - 1)):  # selection: the m-th nearest, ties by index
-                best = -1
-                for j in range(n):
-                    if distance[j] < math.inf and (best < 0 or distance[j] < distance[best]):
-                        best = j
-                if best < 0:
-                    break
-                distance[best] = math.inf
+            xi = positions[a, i, 0]
+            yi = positions[a, i, 1]
+            if not (math.isfinite(xi) and math.isfinite(yi)):
+                continue  # all its distances are NaN or inf: no neighbours
+            ci = cell_of(xi, x0, inv, nx)
+            cj = cell_of(yi, y0, inv, ny)
+            count = 0
+            r = 0
+            while True:
+                # ring r: the cells at Chebyshev distance r from (ci, cj), grid row by grid row;
+                # its first and last rows in full (one run of items), the others' end cells
+                for cy in range(max(cj - r, 0), min(cj + r, ny - 1) + 1):
+                    row = cy * nx
+                    if cy == cj - r or cy == cj + r:
+                        lo = row + max(ci - r, 0)
+                        hi = row + min(ci + r, nx - 1)
+                        runs = ((lo, hi), (0, -1))
+                    else:  # (0, -1): no cells
+                        left = (row + ci - r, row + ci - r) if ci - r >= 0 else (0, -1)
+                        right = (row + ci + r, row + ci + r) if ci + r < nx else (0, -1)
+                        runs = (left, right)
+                    for first, last in runs:
+                        for s in range(start[first], start[last + 1]):
+                            j = items[s]
+                            if j == i:
+                                continue
+                            dx = positions[a, j, 0] - xi
+                            dy = positions[a, j, 1] - yi
+                            d = math.sqrt(dx * dx + dy * dy)
+                            if not (d <= comm_range and d < math.inf):
+                                continue
+                            # insertion into the nearest found, ordered by (distance, index)
+                            p = count if count < m_max else m_max - 1
+                            if count == m_max and not (d < near_d[p] or (d == near_d[p]
+                                                                         and j < near_j[p])):
+                                continue
+                            while p > 0 and (d < near_d[p - 1] or (d == near_d[p - 1]
+                                                                   and j < near_j[p - 1])):
+                                near_d[p] = near_d[p - 1]
+                                near_j[p] = near_j[p - 1]
+                                p -= 1
+                            near_d[p] = d
+                            near_j[p] = j
+                            count = min(count + 1, m_max)
+                if ci - r <= 0 and ci + r >= nx - 1 and cj - r <= 0 and cj + r >= ny - 1:
+                    break  # the whole grid searched
+                # done when every robot within the k-th distance found (or the range) is in
+                # the rings searched: the cells of that box around the robot
+                bound = comm_range
+                if count == m_max:
+                    bound = min(bound, near_d[m_max - 1])
+                if bound < math.inf:
+                    half = box_pad(xi, yi, bound)
+                    if (cell_of(xi - half, x0, inv, nx) >= ci - r
+                            and cell_of(xi + half, x0, inv, nx) <= ci + r
+                            and cell_of(yi - half, y0, inv, ny) >= cj - r
+                            and cell_of(yi + half, y0, inv, ny) <= cj + r):
+                        break
+                r += 1
+            for m in range(count):
+                best = near_j[m]
                 out[a, i, m, 0] = positions[a, best, 0] - positions[a, i, 0]
                 out[a, i, m, 1] = positions[a, best, 1] - positions[a, i, 1]
                 out[a, i, m, 2] = velocities[a, best, 0] - velocities[a, i, 0]
                 out[a, i, m, 3] = velocities[a, best, 1] - velocities[a, i, 1]
                 out[a, i, m, 4] = 1.0
+
+
+def _nearest_all_pairs(positions, velocities, present, comm_range, out, a,
+                       distance):  # pragma: no cover - compiled
+    """``_nearest`` for arena ``a`` pair by pair (``distance``: an (N,) work buffer)."""
+    n = positions.shape[1]
+    k = out.shape[2]
+    for i in range(n):
+        for j in range(n):
+            dx = positions[a, j, 0] - positions[a, i, 0]
+            dy = positions[a, j, 1] - positions[a, i, 1]
+            d = math.sqrt(dx * dx + dy * dy)
+            usable = j != i and present[a, j] and d <= comm_range
+            distance[j] = d if usable else math.inf
+        for m in range(min(k, n - 1)):  # selection: the m-th nearest, ties by index
+            best = -1
+            for j in range(n):
+                if distance[j] < math.inf and (best < 0 or distance[j] < distance[best]):
+                    best = j
+            if best < 0:
+                break
+            distance[best] = math.inf
+            out[a, i, m, 0] = positions[a, best, 0] - positions[a, i, 0]
+            out[a, i, m, 1] = positions[a, best, 1] - positions[a, i, 1]
+            out[a, i, m, 2] = velocities[a, best, 0] - velocities[a, i, 0]
+            out[a, i, m, 3] = velocities[a, best, 1] - velocities[a, i, 1]
+            out[a, i, m, 4] = 1.0
+
+
+if njit is not None:
+    _nearest_all_pairs = njit(cache=True, nogil=True)(_nearest_all_pairs)
 
 
 _nearest_kernel = njit(cache=True, nogil=True)(_nearest) if njit is not None else None

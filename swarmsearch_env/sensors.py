@@ -17,6 +17,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .cells import BRUTE_FORCE_MAX, bin_points, box_pad, cell_of
+
 try:  # numba is a core dependency, but the package still works without it
     from numba import njit
 except ImportError:  # pragma: no cover - exercised only where numba is missing
@@ -404,7 +406,9 @@ def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount,
     plus ``mount[i]`` m along the ray, against ``segments[a, :seg_count[a]]`` and the circles
     (``poses[j, :2]``, ``radii[j]``) of the other robots j of arena a; the same semantics as
     ``cast_rays`` in ``IRSensors.read``.  Writes max(min(hit, max_range), min_range).  Segments
-    and circles out of reach of a robot are culled once per robot, before its K rays; the
+    and circles out of reach of a robot are culled once per robot, before its K rays (in arenas of
+    more than ``cells.BRUTE_FORCE_MAX`` robots, only the robots binned near it are tested, so
+    the cost grows with N rather than N^2; the same circles in the same order); the
     per-ray tests are written without branches (selects), which made the kernel 2.5x faster
     than with early-outs (random branches mispredict).
     """
@@ -420,9 +424,36 @@ def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount,
         n_max = max(n_max, arena_first[a + 1] - arena_first[a])
     near_seg = np.empty((max(segments.shape[1], 1), 4))  # rows [ax, ay, ex, ey] within reach
     near_circle = np.empty((max(n_max, 1), 3))  # rows [cx, cy, r] within reach
+    use = np.empty(max(n_max, 1), np.bool_)
+    items = np.empty(max(n_max, 1), np.int64)
+    candidates = np.empty(max(n_max, 1), np.int64)
+    start = np.empty(4 * n_max + 2, np.int64)  # room for 4 n_max + 1 cells
     for a in range(n_arenas):
         lo = arena_first[a]
         hi = arena_first[a + 1]
+        # a grid of cells of side the largest reach + radius (for large arenas whose reaches
+        # and radii are finite, >= 0, the overflow-free case): the robots within reach of a
+        # robot are in the cells around its own (per_m cells a metre); nx = 0: no grid, all
+        # the robots are tested
+        x0 = y0 = per_m = r_max = 0.0
+        nx = ny = 0
+        if hi - lo > BRUTE_FORCE_MAX:
+            reach_min = math.inf
+            reach_max = -math.inf
+            r_min = math.inf
+            r_max = -math.inf
+            for i in range(lo, hi):
+                reach = mount[i] + max_range + _CULL_SLACK
+                reach_min = min(reach_min, reach)
+                reach_max = max(reach_max, reach)
+                r_min = min(r_min, radii[i])
+                r_max = max(r_max, radii[i])
+                use[i - lo] = math.isfinite(poses[i, 0]) and math.isfinite(poses[i, 1])
+            side = reach_max + r_max
+            if (reach_min >= 0.0 and r_min >= 0.0 and side <= 1e150
+                    and use[:hi - lo].any()):
+                x0, y0, per_m, nx, ny = bin_points(poses[lo:hi], use, side, 4 * (hi - lo) + 1,
+                                                 items, start)
         for i in range(lo, hi):
             c_phi = math.cos(poses[i, 2])
             s_phi = math.sin(poses[i, 2])
@@ -449,16 +480,43 @@ def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount,
                 near_seg[n_seg, 2] = ex
                 near_seg[n_seg, 3] = ey
                 n_seg += gx * gx + gy * gy <= reach * reach
-            # the other robots of this arena within reach
+            # the other robots of this arena within reach, in index order: all of them, or
+            # those of the cells that the box of side 2 (reach + the largest radius) spans
+            # (a superset of those within reach, see ``cells``), sorted
             n_circle = 0
-            for j in range(lo, hi):
-                lim = reach + radii[j]
-                gx = poses[j, 0] - px
-                gy = poses[j, 1] - py
-                near_circle[n_circle, 0] = poses[j, 0]
-                near_circle[n_circle, 1] = poses[j, 1]
-                near_circle[n_circle, 2] = radii[j]
-                n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
+            if nx == 0:
+                for j in range(lo, hi):
+                    lim = reach + radii[j]
+                    gx = poses[j, 0] - px
+                    gy = poses[j, 1] - py
+                    near_circle[n_circle, 0] = poses[j, 0]
+                    near_circle[n_circle, 1] = poses[j, 1]
+                    near_circle[n_circle, 2] = radii[j]
+                    n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
+            elif math.isfinite(px) and math.isfinite(py):  # else none within reach
+                half = box_pad(px, py, reach + r_max)
+                cx0 = cell_of(px - half, x0, per_m, nx)
+                cx1 = cell_of(px + half, x0, per_m, nx)
+                n_cand = 0
+                for cy in range(cell_of(py - half, y0, per_m, ny),
+                                cell_of(py + half, y0, per_m, ny) + 1):
+                    for s in range(start[cy * nx + cx0], start[cy * nx + cx1 + 1]):
+                        j = lo + items[s]
+                        p = n_cand  # insertion sort: few candidates, nearly in order
+                        while p > 0 and candidates[p - 1] > j:
+                            candidates[p] = candidates[p - 1]
+                            p -= 1
+                        candidates[p] = j
+                        n_cand += 1
+                for c in range(n_cand):
+                    j = candidates[c]
+                    lim = reach + radii[j]
+                    gx = poses[j, 0] - px
+                    gy = poses[j, 1] - py
+                    near_circle[n_circle, 0] = poses[j, 0]
+                    near_circle[n_circle, 1] = poses[j, 1]
+                    near_circle[n_circle, 2] = radii[j]
+                    n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
             for k in range(n_sensors):
                 dx = c_phi * cos_off[k] - s_phi * sin_off[k]  # heading phi + offsets[k]
                 dy = s_phi * cos_off[k] + c_phi * sin_off[k]

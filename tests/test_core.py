@@ -2,7 +2,9 @@
 is its one-arena view, and an arena's run does not depend on the arenas beside it."""
 
 import dataclasses
+import math
 
+import numba
 import numpy as np
 import pytest
 
@@ -206,6 +208,96 @@ def test_compiled_neighbours_equal_the_numpy_reference() -> None:
     far = nearest_neighbours(np.array([[0.0, 0.0], [5.0, 0.0]]), np.zeros((2, 2)),
                              np.ones(2, bool), 1, 1.0)
     assert not far[..., 4].any(), "out of range is not a neighbour"
+
+
+def _nearest_all_pairs(positions, velocities, present, comm_range, out):  # pragma: no cover
+    """``comms._nearest`` as it was before the grid: every robot against all the others."""
+    n_arenas, n = positions.shape[0], positions.shape[1]
+    k = out.shape[2]
+    distance = np.empty(n)
+    for a in range(n_arenas):
+        for i in range(n):
+            for j in range(n):
+                dx = positions[a, j, 0] - positions[a, i, 0]
+                dy = positions[a, j, 1] - positions[a, i, 1]
+                d = math.sqrt(dx * dx + dy * dy)
+                usable = j != i and present[a, j] and d <= comm_range
+                distance[j] = d if usable else math.inf
+            for m in range(min(k, n - 1)):  # selection: the m-th nearest, ties by index
+                best = -1
+                for j in range(n):
+                    if distance[j] < math.inf and (best < 0 or distance[j] < distance[best]):
+                        best = j
+                if best < 0:
+                    break
+                distance[best] = math.inf
+                out[a, i, m, 0] = positions[a, best, 0] - positions[a, i, 0]
+                out[a, i, m, 1] = positions[a, best, 1] - positions[a, i, 1]
+                out[a, i, m, 2] = velocities[a, best, 0] - velocities[a, i, 0]
+                out[a, i, m, 3] = velocities[a, best, 1] - velocities[a, i, 1]
+                out[a, i, m, 4] = 1.0
+
+
+_nearest_all_pairs_kernel = numba.njit(cache=False, nogil=True)(_nearest_all_pairs)
+
+
+def _crowd(rng: np.random.Generator, n: int, kind: int) -> np.ndarray:
+    """(n, 2) positions: spread, clusters, a lattice (many ties), or a lattice with outliers."""
+    if kind == 0:
+        return rng.uniform(0.0, float(rng.choice([3.0, 20.0])), (n, 2))
+    if kind == 1:  # tight clusters, some robots on top of each other
+        centres = rng.uniform(0.0, 30.0, (5, 2))
+        xy = centres[rng.integers(0, 5, n)] + rng.normal(0.0, 0.2, (n, 2))
+        xy[rng.integers(0, n, n // 10)] = centres[0]
+        return xy
+    side = int(np.ceil(np.sqrt(n)))
+    k = np.arange(n)
+    xy = np.column_stack([k % side, k // side]) * 0.5
+    if kind == 3:  # a few far away, and a line
+        xy[: n // 20] = rng.uniform(-200.0, 200.0, (n // 20, 2))
+        xy[n // 20: n // 5, 1] = 7.0
+    return xy
+
+
+def test_grid_neighbours_equal_the_all_pairs_kernel() -> None:
+    """Many robots: the grid search finds the all-pairs kernel's neighbours bit for bit."""
+    from swarmsearch_env.comms import nearest_neighbours
+
+    rng = np.random.default_rng(3)
+    filled = []
+    for trial in range(24):
+        n = int(rng.choice([33, 64, 300, 600]))
+        arenas, k = int(rng.integers(1, 4)), int(rng.choice([1, 4, 8, 40]))
+        positions = np.stack([_crowd(rng, n, (trial + a) % 4) for a in range(arenas)])
+        if trial % 6 == 5:  # non-finite positions: neither neighbours nor with any
+            positions[0, rng.integers(0, n, 5)] = [[np.nan, 0.0], [np.inf, 1.0], [0.0, -np.inf],
+                                                   [np.nan, np.nan], [1e300, 0.0]]
+        velocities = rng.normal(size=(arenas, n, 2))
+        present = rng.random((arenas, n)) > float(rng.choice([0.0, 0.3, 0.97]))
+        comm_range = float(rng.choice([0.0, 0.5, 0.6, 2.0, 1e9, np.inf]))
+        expected = np.zeros((arenas, n, k, 5))
+        _nearest_all_pairs_kernel(positions, velocities, present, comm_range, expected)
+        got = nearest_neighbours(positions, velocities, present, k, comm_range)
+        np.testing.assert_array_equal(got, expected)
+        filled.append(got[..., 4].mean())
+    assert np.median(filled) > 0.5  # mostly full neighbourhoods: something was tested
+
+
+def test_grid_neighbours_in_a_small_swarm_are_the_all_pairs_ones() -> None:
+    """Up to BRUTE_FORCE_MAX robots an arena is searched pair by pair, as before."""
+    from swarmsearch_env.cells import BRUTE_FORCE_MAX
+    from swarmsearch_env.comms import nearest_neighbours
+
+    rng = np.random.default_rng(4)
+    for n in (2, 8, BRUTE_FORCE_MAX, BRUTE_FORCE_MAX + 1):
+        positions = rng.integers(0, 3, (2, n, 2)) * 0.5
+        velocities = rng.normal(size=(2, n, 2))
+        present = rng.random((2, n)) > 0.2
+        for comm_range in (0.5, np.inf):
+            expected = np.zeros((2, n, 4, 5))
+            _nearest_all_pairs_kernel(positions, velocities, present, comm_range, expected)
+            np.testing.assert_array_equal(
+                nearest_neighbours(positions, velocities, present, 4, comm_range), expected)
 
 
 def test_batched_env_entry_point_runs_a_user_loop() -> None:
