@@ -446,10 +446,10 @@ def _kill_node(node: subprocess.Popen) -> None:
 
 
 def _running_task(node: subprocess.Popen) -> bool:
-    """Whether a worker of ``node`` is running an episode (Ray titles it ray::run_task)."""
+    """Whether a worker of ``node`` is running episodes (Ray titles it ray::run_job)."""
     for pid in _session(node.pid):
         with contextlib.suppress(OSError):
-            if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::run_task"):
+            if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::run_job"):
                 return True
     return False
 
