@@ -18,7 +18,7 @@ from swarmsearch_env.policies import (
     make_policy,
     mechanical_pso_update,
 )
-from swarmsearch_env.scenario import FaultSpec, FieldSpec, RobotSpec, Scenario, get_scenario
+from swarmsearch_env.scenario import Box, FaultSpec, FieldSpec, RobotSpec, Scenario, get_scenario
 from swarmsearch_env.sensors import IRSpec, distance_to_volts, volts_to_distance
 
 RNG = np.random.default_rng(12345)
@@ -529,3 +529,59 @@ def test_bad_stagnation_options_are_refused() -> None:
     for bad in (-0.1, 1.0, float("nan")):
         with pytest.raises(ValueError, match="stagnation_tolerance"):
             make_policy("mechanical-pso", env, stagnation_tolerance=bad)
+
+
+def lone_box() -> Scenario:
+    """A 0.6 m box in the middle; robot_1 starts 0.12 m west of it, robot_2 (nearer the
+    target, in the top east corner, so the leader) far from it."""
+    return Scenario(
+        name="lone-box",
+        field=FieldSpec(target=(1.3, 1.3)),
+        target_radius=0.05,
+        obstacles=(Box((0.0, 0.0), (0.6, 0.6)),),
+        robots=(RobotSpec("robot_1", (-0.6, 0.0, 1.5708)),
+                RobotSpec("robot_2", (1.0, 1.0, 1.5708))),
+    )
+
+
+def test_a_stagnating_robot_follows_the_boundary_of_a_box_once_round() -> None:
+    env = swarmsearch_env.parallel_env(lone_box(), max_time=40.0)
+    policy = make_policy("mechanical-pso", env, stagnation_time=1.0)
+    assert policy.config.stagnation_walk == "wall"  # the default
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    policy.best_known[:] = -np.inf  # no improvement ever counts: the swarm stagnates at 1 s
+    angles, gaps, follows = [], [], 0
+    previous = 0.0
+    while env.agents:
+        obs, *_ = env.step(policy.act(obs))
+        x, y = env.world.poses[0, :2]
+        side = policy.follow_side[0]
+        follows += int(side != 0.0 and previous == 0.0)
+        previous = side
+        if side != 0.0 and follows == 1:  # the first follow
+            angles.append(np.arctan2(y, x))
+            # the gap between the body and the box (a square of half side 0.3)
+            gaps.append(np.hypot(max(abs(x) - 0.3, 0.0), max(abs(y) - 0.3, 0.0)) - 0.185)
+    assert follows >= 2  # it followed the box, left it, and followed again
+    assert min(gaps) > 0.0 and max(gaps) < 0.3  # close to the box, never touching it
+    # once round, and no more: the robot's bearing from the box swept one full turn
+    swept = np.abs(np.sum(np.angle(np.exp(1j * np.diff(angles)))))
+    assert 1.5 * np.pi < swept < 2.5 * np.pi, swept
+
+
+def test_a_wall_walker_follows_boxes_only_while_stagnating() -> None:
+    env = swarmsearch_env.parallel_env(lone_box(), max_time=20.0)
+    policy = make_policy("mechanical-pso", env, stagnation_time=None)
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    while env.agents:
+        obs, *_ = env.step(policy.act(obs))
+        assert not policy.follow_side.any()  # no stagnation rule: nobody walks or follows
+
+
+def test_bad_stagnation_follow_is_refused() -> None:
+    env = swarmsearch_env.parallel_env("paper-arena")
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="stagnation_follow"):
+            make_policy("mechanical-pso", env, stagnation_follow=bad)

@@ -511,6 +511,7 @@ class ObstacleAvoidance:
         self.squeezing = np.zeros(self.n, dtype=bool)  # on the tight level (module docstring)
         self.min_gap = np.full(self.n, np.inf)  # nearest obstacle or neighbour (share), m
         self.static_gap = np.full(self.n, np.inf)  # nearest IR point not on a neighbour, m
+        self.static_direction = np.zeros((self.n, 2))  # unit vector toward that point
 
     def noise_estimate(self, idx: np.ndarray, volts: np.ndarray) -> np.ndarray:
         """(N, 9) noise std, V, of the sensors of robots ``idx``; feeds them ``volts`` (N, 9).
@@ -823,7 +824,16 @@ class ObstacleAvoidance:
         seen = seen & (current | ~on_neighbour)
         gaps = np.where(seen, np.linalg.norm(rel, axis=-1) - radius[:, None], np.inf)
         static = seen & ~on_neighbour
-        self.static_gap[idx] = np.where(static, gaps, np.inf).min(axis=1, initial=np.inf)
+        static_gaps = np.where(static, gaps, np.inf)
+        self.static_gap[idx] = static_gaps.min(axis=1, initial=np.inf)
+        # the unit vector toward that point (zero when there is none), for a search that
+        # follows walls (mechanical PSO's stagnation_walk="wall")
+        if static_gaps.shape[1]:
+            nearest_static = np.argmin(static_gaps, axis=1)
+            toward = rel[np.arange(idx.size), nearest_static]
+            toward = toward / np.maximum(np.linalg.norm(toward, axis=1), 1e-9)[:, None]
+            self.static_direction[idx] = np.where(
+                np.isfinite(self.static_gap[idx])[:, None], toward, 0.0)
 
         # the neighbour's radius is not told: it is taken equal to the robot's own
         nb_dist = np.linalg.norm(nb_rel, axis=-1)

@@ -29,8 +29,9 @@ Two additions to the paper: the leader, whose own best is the swarm best, feels
 no force in eq. 28 and would stop, so it gets a random force
 (:func:`leader_exploration`); and a robot told of no better swarm best for a
 long time (the best is out of reach, e.g. where a failed robot stands, or a local
-optimum behind a wall) drops the pulls and walks straight legs in random directions
-until the swarm best improves by more than a small share of itself.
+optimum behind a wall) drops the pulls and walks straight legs in random directions,
+following the boundary of a wall or box it meets (the way out of a trap leads along
+it), until the swarm best improves by more than a small share of itself.
 """
 
 from __future__ import annotations
@@ -46,7 +47,13 @@ from .position_control import limit_speed
 INTEGRATORS = ("euler", "semi-implicit")
 VELOCITY_SOURCES = ("trajectory", "measured", "odometry")
 FITNESS_SAMPLING = ("step", "iteration")
-STAGNATION_WALKS = ("walk", "wander")
+STAGNATION_WALKS = ("walk", "wander", "wall")
+WALL_RANGE = 0.25  # m, a walker ("wall") meeting a wall or box this near (gap) follows it
+WALL_GAP = 0.1  # m, the gap a walker following a boundary holds from it
+# m, a point seen this near the arena's edge is taken for the arena wall, not followed (IR
+# points inferred between two rays lie up to about 0.1 m nearer than the wall itself)
+ARENA_MARGIN = 0.15
+WALL_REST = 2.0  # s, after a follow, a straight leg before the next boundary is followed
 
 
 def force_factors_from_classic(omega: float, c1: float, c2: float, mass: np.ndarray,
@@ -188,9 +195,19 @@ class MechanicalPSOConfig(MotionConfig):
     # how a stagnating robot explores: "walk" drives straight legs at the speed cap in random
     # directions (exponential lengths of mean stagnation_leg m, at most 3 m, a new leg when
     # one ends or the robot is blocked), so that it leaves a trap the swarm best sits in, as
-    # the random walk does; "wander": the random force of stagnation_radius, drawn anew at
-    # every iteration (a slow diffusion around where the robot is)
-    stagnation_walk: str = "walk"
+    # the random walk does; "wall" (the default): those legs, but a robot that meets a box or
+    # wall (not the arena's own; the IR sees it within 0.25 m) follows its boundary at the
+    # speed cap, on a side drawn at random, round convex corners and along concave ones,
+    # for stagnation_follow s or once round (:meth:`MechanicalPSOPolicy.follow_walls`): the
+    # way out of a trap, round a wall or into a room, leads along the walls, which random
+    # legs rarely keep to (hard suite, seeds 0-9, "walk" -> "wall": hard-room 50 -> 100 %,
+    # hard-u-trap 80 -> 90 %, hard-pocket 90 -> 100 %, medians 83, 82, 70 s -> 53, 50, 50 s);
+    # "wander": the random force of stagnation_radius, drawn anew at every iteration (a slow
+    # diffusion around where the robot is)
+    stagnation_walk: str = "wall"
+    # s, the longest a "wall" walker follows one boundary before a straight leg again (8 s:
+    # hard-room 20 % on seeds 0-9, too short to get round the room)
+    stagnation_follow: float = 15.0
     # an improvement of the swarm best by less than this share of it does not count as one
     # (robots jostling at a local optimum better it by millimetres, which held stagnation off)
     stagnation_tolerance: float = 0.05
@@ -230,6 +247,8 @@ class MechanicalPSOPolicy(WaypointPolicy):
         if config.stagnation_walk not in STAGNATION_WALKS:
             raise ValueError(f"stagnation_walk must be one of {STAGNATION_WALKS}, "
                              f"got {config.stagnation_walk!r}")
+        if not config.stagnation_follow > 0.0:
+            raise ValueError(f"stagnation_follow must be > 0 s, got {config.stagnation_follow}")
         if not config.stagnation_leg > 0.0:
             raise ValueError(f"stagnation_leg must be > 0 m, got {config.stagnation_leg}")
         if config.stagnation_time is not None and not config.stagnation_time > 0.0:
@@ -259,11 +278,21 @@ class MechanicalPSOPolicy(WaypointPolicy):
         self.leg_direction = np.zeros((self.n, 2))
         self.leg_left = np.zeros(self.n)
         self.walking = np.zeros(self.n, dtype=bool)  # on a leg at the last iteration
+        # stagnation_walk="wall": the side each walker follows a boundary on (+1: the boundary
+        # on its right; 0: not following), until when, and the point of it last seen
+        self.follow_side = np.zeros(self.n)
+        self.follow_until = np.full(self.n, -np.inf)
+        self.follow_turn = np.zeros(self.n)  # rad, how far the boundary has turned round it
+        self.wall_point = np.zeros((self.n, 2))
 
     def reset_iterations(self, rows: np.ndarray) -> None:
         self.leg_direction[rows] = 0.0
         self.leg_left[rows] = 0.0
         self.walking[rows] = False
+        self.follow_side[rows] = 0.0
+        self.follow_until[rows] = -np.inf
+        self.follow_turn[rows] = 0.0
+        self.wall_point[rows] = 0.0
         speed = self.config.initial_speed * self.draw(rows, lambda g, n: g.random(n))
         angle = self.draw(rows, lambda g, n: g.uniform(-np.pi, np.pi, n))
         self.pso_velocity[rows] = speed[:, None] * np.column_stack([np.cos(angle),
@@ -313,7 +342,7 @@ class MechanicalPSOPolicy(WaypointPolicy):
             r = np.where(stuck[None, :, None], 0.0, r)
             explore = np.where(stuck[:, None], cfg.stagnation_radius / self.period**2 * wander,
                                explore)
-            if cfg.stagnation_walk == "walk":
+            if cfg.stagnation_walk != "wander":  # "walk" and "wall": straight legs
                 walking = stuck
                 self.leg_walk(batch, stuck)
         xdot = self.pso_velocity[idx]
@@ -354,3 +383,78 @@ class MechanicalPSOPolicy(WaypointPolicy):
         self.leg_left[idx] = np.where(stuck, self.leg_left[idx] - cfg.max_speed * self.period,
                                       0.0)
         self.walking[idx] = stuck
+
+    def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
+        v = super().desired_velocity(batch)
+        if self.config.stagnation_walk != "wall" or self.config.stagnation_time is None:
+            return v
+        return self.follow_walls(batch, v)
+
+    def follow_walls(self, batch: ObservationBatch, v: np.ndarray) -> np.ndarray:
+        """Velocities (n, 2): ``v``, but a walker near a wall or box follows its boundary.
+
+        A walker (a stagnating robot, :meth:`leg_walk`) that comes within ``WALL_RANGE`` of a
+        static obstacle (the nearest IR point not on a neighbour) follows it for
+        ``stagnation_follow`` s, on a random side, at the speed cap: along the tangent, steered
+        to hold ``WALL_GAP``; where the boundary drops out of view (a convex corner passed) it
+        turns toward where it last was. Then a straight leg, for at least ``WALL_REST`` s.
+        """
+        idx, cfg = batch.index, self.config
+        now = self.row_time(idx)
+        walking = self.walking[idx]
+        gap = self.avoidance.static_gap[idx]
+        wall = self.avoidance.static_direction[idx]
+        radius = self.body_radius[idx]
+        point = batch.position + np.where(np.isfinite(gap), gap + radius, 0.0)[:, None] * wall
+        bounds = self.bounds[idx]
+        on_arena = ((np.minimum(np.abs(point[:, 0] - bounds[:, 0]),
+                                np.abs(point[:, 0] - bounds[:, 1])) < ARENA_MARGIN)
+                    | (np.minimum(np.abs(point[:, 1] - bounds[:, 2]),
+                                  np.abs(point[:, 1] - bounds[:, 3])) < ARENA_MARGIN))
+        # the arena's own walls lead round the arena, not into a trap's way out: only a box
+        # is followed, round the point of it last seen (so that it turns round its corners)
+        near = (gap < WALL_RANGE) & ~on_arena
+        following = self.follow_side[idx] != 0.0
+        start = walking & near & ~following & (now > self.follow_until[idx] + WALL_REST)
+        if start.any():  # the side, drawn only then (until a robot follows, nothing changes)
+            side = self.draw(idx[start], lambda g, n: g.random(n)) < 0.5
+            self.follow_side[idx[start]] = np.where(side, 1.0, -1.0)
+        self.follow_until[idx] = np.where(start, now + cfg.stagnation_follow,
+                                          self.follow_until[idx])
+        self.follow_turn[idx] = np.where(start, 0.0, self.follow_turn[idx])
+        # done: walking over, the time up, or once round the boundary (a lone box: more
+        # rounds would find nothing new)
+        done = ~walking | (now > self.follow_until[idx]) | (
+            np.abs(self.follow_turn[idx]) >= 2.0 * np.pi)
+        # a follow that ends: a new straight leg at the next iteration
+        self.leg_left[idx] = np.where(done & following, 0.0, self.leg_left[idx])
+        self.follow_side[idx] = np.where(done, 0.0, self.follow_side[idx])
+        following = self.follow_side[idx] != 0.0
+        # the point followed: the nearest box point seen, but not one on the robot's other
+        # side (more than 90 degrees from the one followed: the other post of a door the
+        # robot is rounding into, the far wall of a passage)
+        wall_old, _ = self.boundary(batch.position, self.wall_point[idx])
+        same_side = np.einsum("nj,nj->n", wall, wall_old) > 0.0
+        take = near & (start | ~following | same_side)
+        self.wall_point[idx] = np.where(take[:, None], point, self.wall_point[idx])
+        wall, distance = self.boundary(batch.position, self.wall_point[idx])
+        turn = np.arctan2(wall_old[:, 0] * wall[:, 1] - wall_old[:, 1] * wall[:, 0],
+                          np.einsum("nj,nj->n", wall_old, wall))
+        self.follow_turn[idx] += np.where(following & ~start, turn, 0.0)
+        tangent = self.tangent(wall, idx)
+        hold = np.clip((distance - radius - WALL_GAP) / WALL_GAP, -1.0, 1.0)
+        direction = tangent + hold[:, None] * wall
+        direction /= np.maximum(np.linalg.norm(direction, axis=1), 1e-9)[:, None]
+        return np.where(following[:, None], cfg.max_speed * direction, v)
+
+    @staticmethod
+    def boundary(position: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unit vectors (n, 2) from ``position`` toward the boundary ``point``, and distances."""
+        toward = point - position
+        distance = np.maximum(np.linalg.norm(toward, axis=1), 1e-9)
+        return toward / distance[:, None], distance
+
+    def tangent(self, wall: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """(n, 2) the boundary's tangent on each follower's side (+1: the boundary on its
+        right) from the unit vectors ``wall`` toward it."""
+        return self.follow_side[idx, None] * np.column_stack([-wall[:, 1], wall[:, 0]])

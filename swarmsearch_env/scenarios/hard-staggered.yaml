@@ -1,26 +1,28 @@
 # Suite "hard": staggered walls with offset gaps.
-# Two thin walls cross the arena, each with one 0.55 m gap at opposite ends (wall 1 east,
-# wall 2 west); the lane between them is 0.54 m wide. The target is in the top east corner,
-# above wall 2, whose gap is 2 m away at the west end: wall 2 is a local minimum of the
-# distance, and from the lane the way leads 2 m away from the target before it turns back.
-# (Three walls, two such turns, defeated every policy within 120 s: a cell where every
-# policy fails measures nothing.)
+# Two thin walls cross the arena, each with one 0.65 m gap at opposite ends (wall 1 east,
+# wall 2 west); the lane between them is 0.74 m wide. The target is in the top east corner,
+# above wall 2, whose gap is 2.4 m away at the west end: wall 2 is a local minimum of the
+# distance, and from the lane the way leads 2.4 m away from the target before it turns back.
+# (Earlier versions defeated every policy within 120 s, so the cell measured nothing: three
+# walls; then two walls with 0.55 m gaps and a 0.54 m lane, where 8 robots of 0.37 m jam,
+# at most 13 % success for every policy. With the wider lane and gaps, seeds 0-9: mechanical
+# PSO 90 %, the random walk 50 %; the trap is the same, the lane no longer a jam.)
 name: hard-staggered
 description: >-
-  Staggered walls (suite "hard"): two walls across the arena with 0.55 m gaps at opposite
-  ends and a 0.54 m lane between them; the target sits above the second wall far from its
+  Staggered walls (suite "hard"): two walls across the arena with 0.65 m gaps at opposite
+  ends and a 0.74 m lane between them; the target sits above the second wall far from its
   gap, so the path zig-zags and the second wall is a local minimum of the distance.
 arena: {width: 3.0, height: 3.0}
 field:
   kind: distance
-  target: [0.9, 1.0]
+  target: [0.9, 1.05]
 target_radius: 0.2
 robot_radius: 0.185
 timing: {control_dt: 0.1, substeps: 5, max_time: 300.0}
 comms: {mode: swarm, comm_range: .inf, packet_loss: 0.0, delay_steps: 0}
 obstacles:
-  - box: {center: [-0.275, -0.3], size: [2.45, 0.06], angle: 0.0}  # wall 1, gap at the east end
-  - box: {center: [0.275, 0.3], size: [2.45, 0.06], angle: 0.0}    # wall 2, gap at the west end
+  - box: {center: [-0.325, -0.4], size: [2.35, 0.06], angle: 0.0}  # wall 1, gap at the east end
+  - box: {center: [0.325, 0.4], size: [2.35, 0.06], angle: 0.0}    # wall 2, gap at the west end
 robots:
   # below wall 1, facing up
   - {name: robot_1, pose: [-1.2, -1.25, 1.5708]}
