@@ -52,7 +52,7 @@ class ClassicPSOConfig(MotionConfig):
     initial_step: float = 0.0  # m, initial |Delta x| drawn uniformly up to this
     explore_radius: float = 0.3  # m, the leader's random step (as in mechanical PSO); 0 = off
     # s (None = never); every improvement counts and robots get a random force (mechanical
-    # PSO: 10 s, a 5 % tolerance and straight legs)
+    # PSO: 10 s, a 5 % tolerance and straight legs that follow the walls they meet)
     stagnation_time: float | None = 20.0
     stagnation_radius: float = 1.0  # m, random step of a stagnating particle, per axis
     tracking_gain: float = 2.0  # 1/s

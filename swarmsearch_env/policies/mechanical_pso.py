@@ -200,13 +200,14 @@ class MechanicalPSOConfig(MotionConfig):
     # speed cap, on a side drawn at random, round convex corners and along concave ones,
     # for stagnation_follow s or once round (:meth:`MechanicalPSOPolicy.follow_walls`): the
     # way out of a trap, round a wall or into a room, leads along the walls, which random
-    # legs rarely keep to (hard suite, seeds 0-9, "walk" -> "wall": hard-room 50 -> 100 %,
-    # hard-u-trap 80 -> 90 %, hard-pocket 90 -> 100 %, medians 83, 82, 70 s -> 53, 50, 50 s);
+    # legs rarely keep to (hard suite, 30 seeds, 120 s, "walk" -> "wall": hard-room 60 -> 80 %,
+    # hard-u-trap 63 -> 100 %, hard-pocket 90 -> 100 %, medians 87, 96, 64 s -> 63, 67, 39 s);
     # "wander": the random force of stagnation_radius, drawn anew at every iteration (a slow
     # diffusion around where the robot is)
     stagnation_walk: str = "wall"
-    # s, the longest a "wall" walker follows one boundary before a straight leg again (8 s:
-    # hard-room 20 % on seeds 0-9, too short to get round the room)
+    # s, the longest a "wall" walker follows one boundary before a straight leg again (8 s is
+    # too short to get round hard-room's room: 20 % on seeds 0-9; 30 and 60 s, tried with a
+    # rule that ends a follow once the box is out of sight for 1 s, were no better)
     stagnation_follow: float = 15.0
     # an improvement of the swarm best by less than this share of it does not count as one
     # (robots jostling at a local optimum better it by millimetres, which held stagnation off)
@@ -274,7 +275,7 @@ class MechanicalPSOPolicy(WaypointPolicy):
         # fitness_sampling="iteration": the sampled personal bests (the centre's record)
         self.sampled_best_value = np.full(self.n, np.inf)
         self.sampled_best = np.zeros((self.n, 2))
-        # stagnation_walk="walk": each robot's leg direction and the metres left on it
+        # stagnation_walk="walk" or "wall": each robot's leg direction and the metres left on it
         self.leg_direction = np.zeros((self.n, 2))
         self.leg_left = np.zeros(self.n)
         self.walking = np.zeros(self.n, dtype=bool)  # on a leg at the last iteration
@@ -333,7 +334,7 @@ class MechanicalPSOPolicy(WaypointPolicy):
         explore = leader_exploration(self.draw(idx, uniform_pairs), batch, cfg.explore_radius,
                                      self.period)
         wander = self.draw(idx, uniform_pairs)
-        walking = None  # (n,) the stagnating robots on legs, with stagnation_walk="walk"
+        walking = None  # (n,) the stagnating robots on legs ("walk" and "wall")
         if cfg.stagnation_time is not None:
             # stagnating robots search on their own: no pull, a large random force
             leader = batch.self_best_value <= batch.swarm_best_value  # explores anyway

@@ -4,9 +4,10 @@
 # above wall 2, whose gap is 2.4 m away at the west end: wall 2 is a local minimum of the
 # distance, and from the lane the way leads 2.4 m away from the target before it turns back.
 # (Earlier versions defeated every policy within 120 s, so the cell measured nothing: three
-# walls; then two walls with 0.55 m gaps and a 0.54 m lane, where 8 robots of 0.37 m jam,
-# at most 13 % success for every policy. With the wider lane and gaps, seeds 0-9: mechanical
-# PSO 90 %, the random walk 50 %; the trap is the same, the lane no longer a jam.)
+# walls; then two walls with 0.55 m gaps and a 0.54 m lane, 8.5 cm either side of a 0.37 m
+# robot: at most 13 % success for every policy. With the wider lane and gaps, the trap the
+# same, 30 seeds at 120 s: mechanical PSO, the random and Levy walks 63 %, classic PSO 37 %,
+# the paper preset 0 %.)
 name: hard-staggered
 description: >-
   Staggered walls (suite "hard"): two walls across the arena with 0.65 m gaps at opposite
