@@ -15,8 +15,10 @@ them but cannot push them.
 A world can hold several arenas (``World([scenario_a, scenario_b, ...])``):
 they share one pymunk Space, laid out side by side far enough apart that
 nothing crosses between them, so one batch read, one drive kernel call and one
-``space.step`` serve every robot of every arena (the batched env of
-:mod:`swarmsearch_env.batched`). Poses are always given and reported in each
+``space.step`` serve every robot of every arena (the simulation core of
+:mod:`swarmsearch_env.core`). Arena ``a`` sits at the same place of the grid
+whatever the number of arenas (``ARENA_COLUMNS``), so it computes the same
+numbers in any World. Poses are always given and reported in each
 arena's own frame; :meth:`World.reset_arena` restarts one arena in place.
 """
 
