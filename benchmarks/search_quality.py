@@ -63,29 +63,68 @@ def build_policy(spec: str, env, cap: float | None):
     return make_policy(name, env, preset=preset or None, **options)
 
 
-def run_one(task: dict) -> dict:
-    """One episode (top level, so that worker processes can import it)."""
-    from swarmsearch_env import parallel_env
-    from swarmsearch_env.experiments import run_episode
+def task_scenario(task: dict):
+    """The scenario of one episode."""
     from swarmsearch_env.scenario import get_scenario, random_layout
 
     n, seed = task["n"], task["seed"]
     if task["layout"] == "random":
-        scenario = random_layout(seed, n_robots=n)
-    elif n is None:  # a named scenario as it is, with its own robots and faults
-        scenario = get_scenario(task["layout"])
-    else:
-        # every size, 8 included, at seeded random free poses, at least 0.8 m from the target
-        scenario = get_scenario(task["layout"]).with_robots(n, seed, min_target_distance=0.8)
-    env = parallel_env(scenario, max_time=task["max_time"])
-    policy = build_policy(task["policy"], env, task["cap"])
-    m = run_episode(env, policy, seed).metrics
+        return random_layout(seed, n_robots=n)
+    if n is None:  # a named scenario as it is, with its own robots and faults
+        return get_scenario(task["layout"])
+    # every size, 8 included, at seeded random free poses, at least 0.8 m from the target
+    return get_scenario(task["layout"]).with_robots(n, seed, min_target_distance=0.8)
+
+
+def episode_row(task: dict, m: dict) -> dict:
+    """The row of one episode's metrics."""
     paths = list(m["path_length"].values())
     return {**task, "success": m["success"], "search_time": m["search_time"],
             "energy": m["energy_total"], "collisions": m["collisions_total"],
             "min_path": float(min(paths)),
             "frozen": int(sum(p < FROZEN for p in paths)) if m["time"] >= FROZEN_AFTER else 0,
             "failed": m["failed"], "wall_time": m["wall_time"]}
+
+
+def run_one(task: dict) -> dict:
+    """One episode (top level, so that worker processes can import it)."""
+    from swarmsearch_env import parallel_env
+    from swarmsearch_env.experiments import run_episode
+
+    env = parallel_env(task_scenario(task), max_time=task["max_time"])
+    policy = build_policy(task["policy"], env, task["cap"])
+    return episode_row(task, run_episode(env, policy, task["seed"]).metrics)
+
+
+def run_chunk(tasks: list[dict]) -> list[dict]:
+    """Episodes of one cell, seeds apart: a hand-written policy's side by side on one core
+    (``--arenas``; the same episodes as :func:`run_one`'s to rounding), a learned one's
+    one by one."""
+    from swarmsearch_env.experiments import run_batched_episodes
+
+    first = tasks[0]
+    if len(tasks) == 1 or ":" in first["policy"]:
+        return [run_one(task) for task in tasks]
+    name, _, preset = first["policy"].partition("@")
+    params = {} if first["cap"] is None else {"max_speed": first["cap"]}
+    metrics = run_batched_episodes(name, [t["seed"] for t in tasks], n_arenas=len(tasks),
+                                   preset=preset or None, policy_params=params,
+                                   scenarios=[task_scenario(t) for t in tasks],
+                                   max_time=first["max_time"])
+    return [episode_row(task, m) for task, m in zip(tasks, metrics, strict=True)]
+
+
+def chunks(tasks: list[dict], size: int) -> list[list[dict]]:
+    """The tasks in runs of up to ``size`` consecutive seeds of one cell."""
+    out: list[list[dict]] = []
+    for task in tasks:
+        cell = {k: v for k, v in task.items() if k != "seed"}
+        if out and len(out[-1]) < size and {k: v for k, v in out[-1][0].items()
+                                            if k != "seed"} == cell:
+            out[-1].append(task)
+        else:
+            out.append([task])
+    return out
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -225,6 +264,10 @@ def main() -> None:
                         help="m/s, with --suite: every policy's speed cap (the paper preset's "
                              "and a learned one's too), default the policies' default 0.5")
     parser.add_argument("--workers", type=int, default=os.cpu_count())
+    parser.add_argument("--arenas", type=int, default=1,
+                        help="episodes of a hand-written policy's cell side by side in one "
+                             "simulation core (the same episodes to rounding, several times "
+                             "faster; default 1)")
     parser.add_argument("--out", default=None)
     parser.add_argument("--report", nargs="+", default=None, metavar="EPISODES_JSONL",
                         help="no runs: the table and plot of these episodes files together")
@@ -265,11 +308,12 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     with ProcessPoolExecutor(args.workers) as pool, open(out / "episodes.jsonl", "w") as f:
-        for k, row in enumerate(pool.map(run_one, tasks, chunksize=2)):
-            rows.append(row)
-            f.write(json.dumps(row) + "\n")
-            if (k + 1) % 50 == 0 or k + 1 == len(tasks):
-                print(f"  {k + 1}/{len(tasks)} episodes", flush=True)
+        for chunk in pool.map(run_chunk, chunks(tasks, max(1, args.arenas))):
+            for row in chunk:
+                rows.append(row)
+                f.write(json.dumps(row) + "\n")
+                if len(rows) % 50 == 0 or len(rows) == len(tasks):
+                    print(f"  {len(rows)}/{len(tasks)} episodes", flush=True)
     summary = summarise(rows)
     text = table(summary, policies)
     (out / "table.md").write_text(text + "\n")
