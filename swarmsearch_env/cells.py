@@ -17,10 +17,7 @@ from __future__ import annotations
 
 import math
 
-try:  # numba is a core dependency, but the package still works without it
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    njit = None
+from numba import njit
 
 # Arenas of at most this many robots are searched pair by pair: binning costs more than it
 # saves there (and small swarms keep exactly their old code path).
@@ -32,8 +29,8 @@ _MAX_SPAN = 1e150
 
 
 def _compiled(function):
-    """``function`` compiled with numba (cached, nogil), or as it is without numba."""
-    return njit(cache=True, nogil=True)(function) if njit is not None else function
+    """``function`` compiled with numba (cached, nogil)."""
+    return njit(cache=True, nogil=True)(function)
 
 
 @_compiled

@@ -16,14 +16,10 @@ import math
 from collections import deque
 
 import numpy as np
+from numba import njit
 
 from .cells import BRUTE_FORCE_MAX, bin_points, box_pad, cell_of
 from .scenario import CommsSpec
-
-try:  # numba is a core dependency, but the package still works without it
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    njit = None
 
 
 class Comms:
@@ -213,11 +209,9 @@ def nearest_neighbours(
     Each entry is (dx, dy, dvx, dvy, valid) relative to the robot, in the arena
     frame, nearest first (equal distances: lower index first); unused entries
     are zero with valid = 0. Leading dimensions (arenas) are kept apart: a robot
-    only sees its own arena's. Compiled with numba; :func:`nearest_neighbours_numpy`
-    is the reference.
+    only sees its own arena's. Compiled with numba; ``nearest_neighbours_numpy`` in
+    tests/reference.py is the reference.
     """
-    if _nearest_kernel is None:  # pragma: no cover - exercised only where numba is missing
-        return nearest_neighbours_numpy(positions, velocities, present, k, comm_range)
     n = positions.shape[-2]
     batch = positions.shape[:-2]
     out = np.zeros(batch + (n, k, 5))
@@ -365,30 +359,5 @@ def _nearest_all_pairs(positions, velocities, present, comm_range, out, a,
             out[a, i, m, 4] = 1.0
 
 
-if njit is not None:
-    _nearest_all_pairs = njit(cache=True, nogil=True)(_nearest_all_pairs)
-
-
-_nearest_kernel = njit(cache=True, nogil=True)(_nearest) if njit is not None else None
-
-
-def nearest_neighbours_numpy(positions: np.ndarray, velocities: np.ndarray,
-                             present: np.ndarray, k: int, comm_range: float) -> np.ndarray:
-    """:func:`nearest_neighbours` in numpy (the reference, and the fallback without numba)."""
-    n = positions.shape[-2]
-    batch = positions.shape[:-2]
-    out = np.zeros(batch + (n, k, 5))
-    if k == 0 or n < 2:
-        return out
-    rel = positions[..., None, :, :] - positions[..., :, None, :]  # [i, j] = p_j - p_i
-    distance = np.sqrt(np.einsum("...k,...k->...", rel, rel))
-    usable = present[..., None, :] & (distance <= comm_range) & ~np.eye(n, dtype=bool)
-    distance = np.where(usable, distance, np.inf)
-    m = min(k, n - 1)
-    order = np.argsort(distance, axis=-1, kind="stable")[..., :m]
-    valid = np.isfinite(np.take_along_axis(distance, order, axis=-1))[..., None]
-    out[..., :m, 0:2] = np.where(valid, np.take_along_axis(rel, order[..., None], axis=-2), 0.0)
-    rel_v = velocities[..., None, :, :] - velocities[..., :, None, :]
-    out[..., :m, 2:4] = np.where(valid, np.take_along_axis(rel_v, order[..., None], axis=-2), 0.0)
-    out[..., :m, 4] = valid[..., 0]
-    return out
+_nearest_all_pairs = njit(cache=True, nogil=True)(_nearest_all_pairs)
+_nearest_kernel = njit(cache=True, nogil=True)(_nearest)

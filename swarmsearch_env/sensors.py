@@ -12,17 +12,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from .cells import BRUTE_FORCE_MAX, bin_points, box_pad, cell_of
-
-try:  # numba is a core dependency, but the package still works without it
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    njit = None
 
 # Rays are cast in blocks so that the (shapes x rays) work matrix stays below this many elements
 # (256 KB of float64): memory stays bounded and cache-sized, and the matrix product stays below
@@ -573,10 +569,7 @@ def _check_arena_args(
     return poses, first, radii
 
 
-_arenas_kernel = (
-    njit(cache=True, nogil=True, error_model="numpy")(_cast_arenas) if njit is not None
-    else None
-)
+_arenas_kernel = njit(cache=True, nogil=True, error_model="numpy")(_cast_arenas)
 
 
 @dataclass(frozen=True)
@@ -724,16 +717,13 @@ class IRSensors:
         arena's segments and the other robots of its arena, exactly as ``read`` would for that
         arena alone; noise as in ``read`` (one (M, K) draw, in robot order, the same numbers as
         one ``read`` per arena in arena order with the same rng).  Compiled with numba (one
-        kernel, no Python loop per robot); without numba, one ``read`` per arena.
+        kernel, no Python loop per robot; tests/reference.py has the numpy reference, one
+        ``read`` per arena).
         """
         poses, first, radii = self._check_arena_args(poses, arena_first, geometry, radii)
-        kernel = _arenas_kernel
-        if kernel is None:  # pragma: no cover - exercised only where numba is missing
-            dist = self._read_arenas_numpy(poses, first, geometry, radii, rng=None, clip=False)
-        else:
-            dist = np.empty((self.n_robots, self.spec.n_sensors))
-            kernel(poses, first, geometry.segments, geometry.count, radii, self._forward,
-                   self.mount_radius, self.offsets, float(self.spec.max_range), 0.0, dist)
+        dist = np.empty((self.n_robots, self.spec.n_sensors))
+        _arenas_kernel(poses, first, geometry.segments, geometry.count, radii, self._forward,
+                       self.mount_radius, self.offsets, float(self.spec.max_range), 0.0, dist)
         return self._finish_reading(dist, rng)
 
     def _check_arena_args(
@@ -750,32 +740,6 @@ class IRSensors:
             return volts_to_distance(volts, self.spec)
         return np.maximum(dist, self.spec.min_range, out=dist)
 
-    def _read_arenas_numpy(self, poses: np.ndarray, arena_first: np.ndarray,
-                           geometry: ArenaGeometry, radii: np.ndarray,
-                           rng: np.random.Generator | None = None,
-                           clip: bool = True) -> np.ndarray:
-        """read_arenas by one numpy ``read`` per arena (the reference, and the fallback).
-
-        ``clip=False`` (with rng None): the raw distances min(hit, max_range), unclipped.
-        """
-        poses, first, radii = self._check_arena_args(poses, arena_first, geometry, radii)
-        readers: dict[int, IRSensors] = self.__dict__.setdefault("_arena_readers", {})
-        raw_spec = replace(self.spec, min_range=0.0, noise_std_volts=0.0)
-        dist = np.empty((self.n_robots, self.spec.n_sensors))
-        for a in range(geometry.n_arenas):  # per arena: the reference, not the fast path
-            lo, hi = int(first[a]), int(first[a + 1])
-            if hi == lo:
-                continue
-            reader = readers.get(a)
-            if reader is None or reader.n_robots != hi - lo or reader.spec != raw_spec:
-                reader = readers[a] = IRSensors(raw_spec, hi - lo)
-            reader.mount_radius[:] = self.mount_radius[lo:hi]
-            dist[lo:hi] = reader.read(
-                poses[lo:hi], geometry.geometries[a], poses[lo:hi, :2], radii[lo:hi]
-            )
-        if not clip:
-            return dist
-        return self._finish_reading(dist, rng)
 
 
 # The Hokuyo URG-04LX(-UG01), the laser scanner Festo offers for the Robotino: 1024 steps per
@@ -871,36 +835,12 @@ class LaserScanner:
         poses, first, radii = _check_arena_args(self.n_robots, poses, arena_first, geometry,
                                                 radii)
         spec = self.spec
-        if _arenas_kernel is None:  # pragma: no cover - exercised only where numba is missing
-            ranges = self._scan_numpy(poses, first, geometry, radii)
-        else:
-            ranges = np.empty((self.n_robots, self.angles.size))
-            _arenas_kernel(poses, first, geometry.segments, geometry.count, radii,
-                           self._forward, self._mount, self.angles, float(spec.max_range), 0.0,
-                           ranges)
+        ranges = np.empty((self.n_robots, self.angles.size))
+        _arenas_kernel(poses, first, geometry.segments, geometry.count, radii, self._forward,
+                       self._mount, self.angles, float(spec.max_range), 0.0, ranges)
         if rng is not None and spec.noise_std > 0.0:
             ranges += rng.normal(0.0, spec.noise_std, size=ranges.shape)
         return np.clip(ranges, spec.min_range, spec.max_range, out=ranges)
-
-    def _scan_numpy(self, poses: np.ndarray, first: np.ndarray, geometry: ArenaGeometry,
-                    radii: np.ndarray) -> np.ndarray:
-        """Raw ranges min(hit, max_range) by one numpy ``cast_rays`` per arena (the reference)."""
-        n, b = self.n_robots, self.angles.size
-        angle = poses[:, 2:3] + self.angles  # (N, B)
-        directions = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-        heading = np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], axis=-1)
-        start = poses[:, :2] + self._forward[:, None] * heading
-        ranges = np.empty((n, b))
-        for a in range(geometry.n_arenas):  # per arena: the reference, not the fast path
-            lo, hi = int(first[a]), int(first[a + 1])
-            if hi == lo:
-                continue
-            owner = np.repeat(np.arange(hi - lo), b)
-            origins = np.repeat(start[lo:hi], b, axis=0)
-            ranges[lo:hi] = cast_rays(origins, directions[lo:hi].reshape(-1, 2),
-                                      self.spec.max_range, geometry.geometries[a],
-                                      poses[lo:hi, :2], radii[lo:hi], owner).reshape(-1, b)
-        return ranges
 
 
 def bumper_contact(

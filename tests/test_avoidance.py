@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference import flat_reference, refuted_reference
 
 import swarmsearch_env
 from swarmsearch_env.policies import MotionConfig, SwarmPolicy, make_policy, project_velocity
@@ -115,13 +116,13 @@ def test_the_compiled_refutation_is_the_numpy_one() -> None:
     points = np.concatenate([points, rng.uniform(-1.0, 1.0, (6, 140, 2))], axis=1)
     radius = np.full(6, RADIUS)
     got = avoid._refuted(points, origins, angles, reach, radius)
-    want = avoid._refuted_reference(points, origins, angles, reach, radius)
+    want = refuted_reference(avoid, points, origins, angles, reach, radius)
     np.testing.assert_array_equal(got, want)
     assert want.any() and not want.all()
 
 
 def test_the_compiled_flat_surface_test_is_the_numpy_one() -> None:
-    from swarmsearch_env.policies.avoidance import flat_reference, flat_segments
+    from swarmsearch_env.policies.avoidance import flat_segments
 
     rng = np.random.default_rng(3)
     start = rng.uniform(-1.0, 1.0, (5, 9, 2))

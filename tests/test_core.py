@@ -187,7 +187,9 @@ def test_world_arenas_do_not_touch_and_reset_in_place() -> None:
 
 
 def test_compiled_neighbours_equal_the_numpy_reference() -> None:
-    from swarmsearch_env.comms import nearest_neighbours, nearest_neighbours_numpy
+    from reference import nearest_neighbours_numpy
+
+    from swarmsearch_env.comms import nearest_neighbours
 
     rng = np.random.default_rng(0)
     for trial in range(60):

@@ -8,6 +8,7 @@ import numba
 import numpy as np
 import pymunk
 import pytest
+from reference import read_arenas_numpy, scan_numpy
 
 from swarmsearch_env import sensors
 from swarmsearch_env.sensors import (
@@ -437,7 +438,7 @@ def test_read_arenas_ignores_robots_of_other_arenas() -> None:
     assert got[2, 0] == pytest.approx(gap, abs=1e-12)
     assert got[4, 0] == pytest.approx(gap, abs=1e-12)
     np.testing.assert_array_equal(got[2, 1:], alone[0, 1:])
-    np.testing.assert_array_equal(got[:2], ir._read_arenas_numpy(poses, first, geometry,
+    np.testing.assert_array_equal(got[:2], read_arenas_numpy(ir, poses, first, geometry,
                                                                  np.full(5, R_BODY))[:2])
 
 
@@ -485,7 +486,7 @@ def test_set_arena_replaces_layout_and_grows() -> None:
     assert got[1, 0] == pytest.approx(0.12, abs=1e-12)
     assert np.sum(got[1] < 0.30) >= 1
     np.testing.assert_allclose(got[1:], _read(poses[1:], new), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(got, ir._read_arenas_numpy(poses, first, geometry, radii),
+    np.testing.assert_allclose(got, read_arenas_numpy(ir, poses, first, geometry, radii),
                                rtol=0, atol=1e-12)
     # back to the walls: the 40 extra rows are no longer seen
     geometry.set_arena(1, walls)
@@ -526,32 +527,18 @@ def test_read_arenas_noise_reproducible_and_within_range() -> None:
     assert g.random() == np.random.default_rng(1).random()
 
 
-def test_numpy_fallback_equals_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_numpy_reference_equals_the_compiled_cast() -> None:
     geoms, first, poses, radii, mount = _arena_scene(np.random.default_rng(4), [8, 3, 8, 6])
     geometry = ArenaGeometry.from_geometries(geoms)
     spec = IRSpec(noise_std_volts=0.05)
     ir = IRSensors(spec, poses.shape[0], mount_radius=mount)
     compiled = ir.read_arenas(poses, first, geometry, radii)
     compiled_noisy = ir.read_arenas(poses, first, geometry, radii, np.random.default_rng(3))
-    fallback = ir._read_arenas_numpy(poses, first, geometry, radii)
+    reference = read_arenas_numpy(ir, poses, first, geometry, radii)
     assert np.mean(compiled < 0.30) > 0.3
-    np.testing.assert_allclose(fallback, compiled, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(reference, compiled, rtol=0, atol=1e-9)
     np.testing.assert_allclose(
-        ir._read_arenas_numpy(poses, first, geometry, radii, np.random.default_rng(3)),
-        compiled_noisy, rtol=0, atol=1e-9)
-
-    # read_arenas uses the kernel when numba is there ...
-    def no_fallback(*args: object, **kwargs: object) -> np.ndarray:
-        raise AssertionError("the numpy fallback ran")
-
-    monkeypatch.setattr(ir, "_read_arenas_numpy", no_fallback)
-    np.testing.assert_array_equal(ir.read_arenas(poses, first, geometry, radii), compiled)
-    monkeypatch.undo()
-    # ... and the fallback without it
-    monkeypatch.setattr(sensors, "_arenas_kernel", None)
-    np.testing.assert_array_equal(ir.read_arenas(poses, first, geometry, radii), fallback)
-    np.testing.assert_allclose(
-        ir.read_arenas(poses, first, geometry, radii, np.random.default_rng(3)),
+        read_arenas_numpy(ir, poses, first, geometry, radii, np.random.default_rng(3)),
         compiled_noisy, rtol=0, atol=1e-9)
 
 
@@ -819,7 +806,7 @@ def test_laser_noise_is_seeded_and_stays_in_range() -> None:
     assert 0.02 < np.std(a - clean) < 0.08
 
 
-def test_laser_kernel_equals_the_numpy_reference_across_arenas(monkeypatch) -> None:
+def test_laser_kernel_equals_the_numpy_reference_across_arenas() -> None:
     rng = np.random.default_rng(5)
     geoms = [StaticGeometry.from_polygons(_random_boxes(rng, 4), ARENA_BOUNDS) for _ in range(3)]
     geometry = ArenaGeometry.from_geometries(geoms)
@@ -827,6 +814,7 @@ def test_laser_kernel_equals_the_numpy_reference_across_arenas(monkeypatch) -> N
     poses = np.column_stack([rng.uniform(0.3, 2.7, (7, 2)), rng.uniform(-np.pi, np.pi, 7)])
     scanner = sensors.LaserScanner(sensors.LaserSpec(resolution=0.05), 7)
     compiled = scanner.scan_arenas(poses, first, geometry, R_BODY)
-    monkeypatch.setattr(sensors, "_arenas_kernel", None)
-    np.testing.assert_allclose(scanner.scan_arenas(poses, first, geometry, R_BODY), compiled,
-                               atol=1e-9)
+    radii = np.full(7, R_BODY)
+    reference = np.clip(scan_numpy(scanner, poses, first, geometry, radii),
+                        scanner.spec.min_range, scanner.spec.max_range)
+    np.testing.assert_allclose(reference, compiled, atol=1e-9)

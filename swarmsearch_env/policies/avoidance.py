@@ -84,13 +84,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
-
-try:  # numba is a core dependency, but the package still works without it
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    njit = None
 
 # An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0):
 # the 75th percentile of its excess over V0 is sigma * Phi^-1(3/4) (the median would be 0).
@@ -302,7 +298,7 @@ def _project(queries: np.ndarray, directions: np.ndarray, limits: np.ndarray,
             out[i, k, 0], out[i, k, 1] = bx, by
 
 
-_project_kernel = njit(cache=True, nogil=True)(_project) if njit is not None else _project
+_project_kernel = njit(cache=True, nogil=True)(_project)
 
 
 def _refute(points: np.ndarray, origins: np.ndarray, cos: np.ndarray, sin: np.ndarray,
@@ -310,7 +306,7 @@ def _refute(points: np.ndarray, origins: np.ndarray, cos: np.ndarray, sin: np.nd
             out: np.ndarray) -> None:  # pragma: no cover - compiled
     """``out[i, p]``: a ray of robot i (from ``origins[i, r]`` along ``(cos, sin)[i, r]``,
     free from ``radius[i]`` to ``reach[i, r] - margin``) passed within ``width`` of
-    ``points[i, p]``. The loops of :meth:`ObstacleAvoidance._refuted_reference`, in the
+    ``points[i, p]``. The loops of ``refuted_reference`` (tests/reference.py), in the
     same floating-point operations, without its (N, P, R, 2) temporaries."""
     n, m = points.shape[0], points.shape[1]
     rays = origins.shape[1]
@@ -328,7 +324,7 @@ def _refute(points: np.ndarray, origins: np.ndarray, cos: np.ndarray, sin: np.nd
             out[i, k] = hit
 
 
-_refute_kernel = njit(cache=True, nogil=True)(_refute) if njit is not None else None
+_refute_kernel = njit(cache=True, nogil=True)(_refute)
 
 
 def _flat(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray, along: np.ndarray,
@@ -338,7 +334,8 @@ def _flat(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray, along: n
     segment k (from ``start[i, k]`` along the unit ``along[i, k]``, ``length[i, k]`` long),
     more than ``extension`` beyond either end. The flat-surface test of
     :meth:`ObstacleAvoidance._between_rays` in the same floating-point operations, without
-    its (N, 9, K, 2) temporaries (:func:`flat_reference` is the numpy original)."""
+    its (N, 9, K, 2) temporaries (``flat_reference`` in tests/reference.py is the numpy
+    original)."""
     n, segments = start.shape[0], start.shape[1]
     m = known.shape[1]
     for i in range(n):
@@ -357,18 +354,7 @@ def _flat(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray, along: n
             out[i, k] = flat
 
 
-_flat_kernel = njit(cache=True, nogil=True)(_flat) if njit is not None else None
-
-
-def flat_reference(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
-                   along: np.ndarray, length: np.ndarray, extension: float,
-                   tolerance: float) -> np.ndarray:
-    """The numpy original of :func:`_flat`: (N, S) bool."""
-    rel = known[:, None, :, :] - start[:, :, None, :]  # (N, S, K, 2)
-    s = np.einsum("nkmj,nkj->nkm", rel, along)
-    off = np.abs(rel[..., 0] * along[:, :, None, 1] - rel[..., 1] * along[:, :, None, 0])
-    beyond = (s < -extension) | (s > length[..., None] + extension)
-    return np.any(known_seen[:, None, :] & beyond & (off < tolerance), axis=2)
+_flat_kernel = njit(cache=True, nogil=True)(_flat)
 
 
 def flat_segments(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
@@ -376,8 +362,6 @@ def flat_segments(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
                   tolerance: float) -> np.ndarray:
     """(N, S) bool: segment k of robot i continues a flat surface of its known points (see
     :func:`_flat`); compiled where numba is."""
-    if _flat_kernel is None:  # pragma: no cover - numba missing
-        return flat_reference(known, known_seen, start, along, length, extension, tolerance)
     f = np.float64
     out = np.empty(start.shape[:2], dtype=np.bool_)
     _flat_kernel(np.ascontiguousarray(known, f), np.ascontiguousarray(known_seen, np.bool_),
@@ -737,9 +721,8 @@ class ObstacleAvoidance:
         """(N, P) bool: a ray (from ``origins`` (N, R, 2) at ``angles`` (N, R), free from the
         body surface to ``reach`` (N, R) from its origin) passed through points (N, P, 2).
 
-        Compiled (:func:`_refute`); :meth:`_refuted_reference` is the numpy original."""
-        if _refute_kernel is None:  # pragma: no cover - numba missing
-            return self._refuted_reference(points, origins, angles, reach, radius)
+        Compiled (:func:`_refute`); ``refuted_reference`` in tests/reference.py is the numpy
+        original."""
         cfg = self.config
         out = np.empty(points.shape[:2], dtype=np.bool_)
         f = np.float64
@@ -749,19 +732,6 @@ class ObstacleAvoidance:
                        np.ascontiguousarray(reach, f), np.ascontiguousarray(radius, f),
                        float(cfg.refute_width), float(cfg.refute_margin), out)
         return out
-
-    def _refuted_reference(self, points: np.ndarray, origins: np.ndarray, angles: np.ndarray,
-                           reach: np.ndarray, radius: np.ndarray) -> np.ndarray:
-        """(N, P) bool: a ray (from ``origins`` (N, R, 2) at ``angles`` (N, R), free from the
-        body surface to ``reach`` (N, R) from its origin) passed through points (N, P, 2)."""
-        cfg = self.config
-        e = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (N, R, 2)
-        w = points[:, :, None, :] - origins[:, None, :, :]  # (N, P, R, 2)
-        along = np.einsum("nprj,nrj->npr", w, e)
-        across = np.abs(w[..., 0] * e[:, None, :, 1] - w[..., 1] * e[:, None, :, 0])
-        through = (across < cfg.refute_width) & (along > radius[:, None, None]) & (
-            along < reach[:, None, :] - cfg.refute_margin)
-        return through.any(axis=2)
 
     def _constraints(self, idx: np.ndarray, position: np.ndarray, heading: np.ndarray,
                      ir: np.ndarray, neighbours: np.ndarray) -> Constraints:
