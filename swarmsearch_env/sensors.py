@@ -479,21 +479,15 @@ def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount,
             # the other robots of this arena within reach, in index order: all of them, or
             # those of the cells that the box of side 2 (reach + the largest radius) spans
             # (a superset of those within reach, see ``cells``), sorted
-            n_circle = 0
+            n_cand = 0
             if nx == 0:
                 for j in range(lo, hi):
-                    lim = reach + radii[j]
-                    gx = poses[j, 0] - px
-                    gy = poses[j, 1] - py
-                    near_circle[n_circle, 0] = poses[j, 0]
-                    near_circle[n_circle, 1] = poses[j, 1]
-                    near_circle[n_circle, 2] = radii[j]
-                    n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
+                    candidates[n_cand] = j
+                    n_cand += 1
             elif math.isfinite(px) and math.isfinite(py):  # else none within reach
                 half = box_pad(px, py, reach + r_max)
                 cx0 = cell_of(px - half, x0, per_m, nx)
                 cx1 = cell_of(px + half, x0, per_m, nx)
-                n_cand = 0
                 for cy in range(cell_of(py - half, y0, per_m, ny),
                                 cell_of(py + half, y0, per_m, ny) + 1):
                     for s in range(start[cy * nx + cx0], start[cy * nx + cx1 + 1]):
@@ -504,15 +498,16 @@ def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount,
                             p -= 1
                         candidates[p] = j
                         n_cand += 1
-                for c in range(n_cand):
-                    j = candidates[c]
-                    lim = reach + radii[j]
-                    gx = poses[j, 0] - px
-                    gy = poses[j, 1] - py
-                    near_circle[n_circle, 0] = poses[j, 0]
-                    near_circle[n_circle, 1] = poses[j, 1]
-                    near_circle[n_circle, 2] = radii[j]
-                    n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
+            n_circle = 0
+            for c in range(n_cand):
+                j = candidates[c]
+                lim = reach + radii[j]
+                gx = poses[j, 0] - px
+                gy = poses[j, 1] - py
+                near_circle[n_circle, 0] = poses[j, 0]
+                near_circle[n_circle, 1] = poses[j, 1]
+                near_circle[n_circle, 2] = radii[j]
+                n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
             for k in range(n_sensors):
                 dx = c_phi * cos_off[k] - s_phi * sin_off[k]  # heading phi + offsets[k]
                 dy = s_phi * cos_off[k] + c_phi * sin_off[k]
