@@ -66,6 +66,13 @@ def arena_stream(seed: int, arena: int = 0) -> np.random.Generator:
     ``SeedSequence(seed, spawn_key=(arena,))`` is child ``arena`` of
     ``SeedSequence(seed).spawn(n)`` for any n, so the stream does not depend on the number
     of arenas; a single env reset with ``seed`` uses arena 0's.
+
+    Args:
+        seed: the core's (or the episode's) seed.
+        arena: the arena index.
+
+    Returns:
+        A numpy Generator.
     """
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(arena,)))
 
@@ -839,6 +846,14 @@ def batched_env(scenario: str | Scenario = "paper-arena", n_arenas: int = 64, *,
 
     The core keeps the slots of failed robots (zero observations): a ``dead_agents``
     keyword other than "keep" raises, and the config's is set to "keep".
+
+    Args:
+        scenario: a scenario name, "random" or a Scenario.
+        n_arenas: A.
+        config: an EnvConfig; ``**options`` replace its fields.
+
+    Returns:
+        The :class:`SwarmCore` (call ``reset`` first).
     """
     if options.get("dead_agents", "keep") != "keep":
         raise ValueError("the batched env keeps the slots of failed robots: dead_agents='keep'")

@@ -258,6 +258,16 @@ def write_video(frames: list[np.ndarray], path: str | Path, fps: int, *,
     :func:`gif_frame_duration` ms. ``progress`` shows a bar over the frames (a GIF's
     frames are converted to 256 colours one by one, ~50 ms each, before the file is
     written).
+
+    Args:
+        frames: (H, W, 3) uint8 frames.
+        path: the file (its suffix is replaced by .gif without ffmpeg).
+        fps: frames per second of playback.
+        seconds_per_frame: episode seconds between frames (for the caption).
+        progress: a bar on stderr.
+
+    Returns:
+        The path written.
     """
     import imageio.v3 as iio
 
@@ -332,6 +342,19 @@ def run_and_report(
     ``out`` is made only once the env and the policy are built (a run refused by
     their checks leaves no folder behind); ``progress`` shows bars on stderr for
     the episode and the video.
+
+    Args:
+        scenario: a scenario name, file or Scenario.
+        policy_name: a policy of :func:`~.policies.make_policy`.
+        seed: the episode's seed.
+        out: the output folder (metrics.json, plots, video).
+        env_options, policy_options: the env's and the policy's options.
+        video: write a video; ``video_fps`` and ``frame_every`` its rate.
+        emulate: robots to run as emulated real robots.
+        progress: bars on stderr.
+
+    Returns:
+        The :class:`EpisodeResult`.
     """
     from .plots import plot_trajectories, plot_velocities
     from .policies import make_policy

@@ -931,6 +931,17 @@ def random_layout(
     "multi-source" (two weaker decoy lights at free random points) or "mixed" (one of these
     four, drawn from the seed). The field is drawn from a generator of its own, so the
     obstacles, target and robots of a seed are the same for every ``field``.
+
+    Args:
+        seed: the layout's seed.
+        n_robots, n_obstacles: how many robots and boxes.
+        size_range: (min, max) side of a box, m.
+        arena: the arena.
+        min_gap: m between boxes and from the walls.
+        field: one of LAYOUT_FIELDS.
+
+    Returns:
+        The Scenario; ScenarioError if no layout fits.
     """
     source = f"random_layout(seed={seed})"
     _check_choice(source, "field", field, LAYOUT_FIELDS)
@@ -1333,6 +1344,13 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
 
     ``robots`` is a list of robot mappings or the shorthand ``{count: n, seed: s}`` (and
     optionally ``min_target_distance``), which places robots as Scenario.with_robots does.
+
+    Args:
+        data: the mapping (a YAML file's content).
+        source: the name in error messages (a file's path).
+
+    Returns:
+        The Scenario; a bad field is a ScenarioError naming ``source`` and the field.
     """
     r = _Reader(source)
     d = r.mapping(data, "", _TOP_KEYS, required=("name",))
@@ -1451,7 +1469,12 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
 
 
 def save_scenario(s: Scenario, path: str | os.PathLike[str]) -> None:
-    """Validate s and write it as YAML to path."""
+    """Validate a scenario and write it as YAML.
+
+    Args:
+        s: the Scenario.
+        path: the file to write (read back by :func:`load_scenario`).
+    """
     validate(s, str(path))
     text = yaml.safe_dump(scenario_to_dict(s), sort_keys=False, default_flow_style=None)
     Path(path).write_text(text, encoding="utf-8")

@@ -247,7 +247,15 @@ class _Reader:
 
 
 def sweep_spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> SweepSpec:
-    """Read and check a sweep spec from plain data (as YAML gives it)."""
+    """Read and check a sweep spec from plain data (as YAML gives it).
+
+    Args:
+        data: the mapping (a YAML file's content).
+        source: the name in error messages.
+
+    Returns:
+        The SweepSpec; a bad field is a SweepSpecError naming ``source`` and the field.
+    """
     r = _Reader(source)
     d = r.mapping(data, "", _SPEC_KEYS)
     if not d:
@@ -312,7 +320,14 @@ def sweep_spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Swe
 
 
 def load_sweep_spec(path: str | os.PathLike[str]) -> SweepSpec:
-    """Read and check a sweep spec YAML file; relative paths in it are from its folder."""
+    """Read and check a sweep spec YAML file; relative paths in it are from its folder.
+
+    Args:
+        path: the file.
+
+    Returns:
+        The SweepSpec (see :func:`sweep_spec_from_dict`).
+    """
     path = Path(path)
     data = load_yaml(path.read_text(encoding="utf-8"), str(path), SweepSpecError)
     if not isinstance(data, Mapping):

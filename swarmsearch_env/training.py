@@ -142,8 +142,15 @@ def evaluate(policy: Any, scenario: str, episodes: int, n_robots: int = 8,
              on_episode: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Per-episode metrics of ``policy`` on ``episodes`` held-out seeds (and layouts) of a scenario.
 
-    ``policy`` is a Policy, or a callable ``env -> Policy`` for policies built per env;
-    ``on_episode`` is called with each episode's metrics (progress).
+    Args:
+        policy: a Policy, or a callable ``env -> Policy`` for policies built per env.
+        scenario: the scenario ("random": held-out layout seeds).
+        episodes: how many.
+        n_robots, max_time, layout_field: the episodes' swarm, limit and random-layout field.
+        on_episode: called with each episode's metrics (progress).
+
+    Returns:
+        One metrics dict per episode.
     """
     results = []
     for k in range(episodes):

@@ -396,6 +396,16 @@ def make_supersuit_vec_env(
     wrong here, and :class:`SwarmVecEnv` does not: it reports no ``TimeLimit.truncated``,
     so PPO does not bootstrap at the time limit; ``seed()`` fails (its ``ConcatVecEnv``
     has none), so create the SB3 algorithm without ``seed``.
+
+    Args:
+        scenario: the scenario of every arena.
+        n_arenas: copies of the env.
+        dead_agents: "keep" or "remove".
+        monitor: wrap in ``VecMonitor``.
+        **env_options: the env's options (:class:`~swarmsearch_env.config.EnvConfig`).
+
+    Returns:
+        SuperSuit's SB3 VecEnv (every robot a slot).
     """
     import supersuit as ss
     from stable_baselines3.common.vec_env import VecMonitor

@@ -187,6 +187,17 @@ def load_sb3_policy(path: str | Path, env: Any, *, algo: str = "ppo",
 
     ``shielded=True`` puts it under the avoidance layer (:class:`ShieldedPolicy`,
     capped at ``max_speed`` or the hand-written policies' 0.5 m/s).
+
+    Args:
+        path: the model file, or a shipped model's name.
+        env: the env it acts in (its observation size must be the model's).
+        algo: "ppo", "a2c", "sac" or "td3".
+        deterministic: act on the distribution's mode (else sample, seeded by ``reset``).
+        max_speed: a cap on the commanded linear speed, m/s.
+        shielded: under the avoidance layer.
+
+    Returns:
+        The policy (``reset(seed)``, ``act(observations)``).
     """
     import stable_baselines3 as sb3
 
