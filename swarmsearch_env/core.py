@@ -484,6 +484,7 @@ class SwarmCore:
         self.found_time = np.full(A, np.nan)
         self.finder = np.full(A, -1)
         self.alive = np.ones((A, N), bool)
+        self.dying = np.zeros((A, N), bool)  # robots that dropped out in the last step
         self.drift = np.zeros((A, N, 2))
         self.path_length = np.zeros((A, N))
         self.last_ir = np.full((A, N, 9), self.ir_spec.max_range)
@@ -569,6 +570,7 @@ class SwarmCore:
         self.found_time[arenas] = np.nan
         self.finder[arenas] = -1
         self.alive[arenas] = True
+        self.dying[arenas] = False
         self.drift[arenas] = 0.0
         self.path_length[arenas] = 0.0
         self.last_ir[arenas] = self.ir_spec.max_range

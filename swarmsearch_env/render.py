@@ -163,7 +163,6 @@ class Renderer:
         image = self._background.copy()
         overlay = Image.new("RGBA", image.size, (0, 0, 0, 0))
         odraw = ImageDraw.Draw(overlay)
-        world = env
         poses = env.poses
         trail = np.asarray(env.trail[-600:])[:, :, :2]  # last minute of motion
         kinds = [r.kind for r in env.scenario.robots]
@@ -190,7 +189,7 @@ class Renderer:
         offsets = env.ir_offsets
         for i in range(env.n_robots):
             x, y, phi = poses[i]
-            r = world.body_radius[i]
+            r = env.body_radius[i]
             ang = phi + offsets
             d = np.stack([np.cos(ang), np.sin(ang)], axis=1)
             start = np.array([x, y]) + r * d
@@ -202,7 +201,7 @@ class Renderer:
         bodies = []
         for i in range(env.n_robots):
             x, y, phi = poses[i]
-            r = world.body_radius[i]
+            r = env.body_radius[i]
             box = self.to_px(np.array([[x - r, y + r], [x + r, y - r]]))
             bodies.append((*box[0], *box[1]))
             color = robot_color(i)

@@ -226,8 +226,6 @@ class SwarmVecEnv(VecEnv):
         self.core.close()
 
     def _target(self, attr_name: str) -> Any:
-        if attr_name == "render_mode":
-            return self
         return self.core if hasattr(self.core, attr_name) else self.core.config
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
