@@ -272,6 +272,8 @@ def main() -> None:
     parser.add_argument("--report", nargs="+", default=None, metavar="EPISODES_JSONL",
                         help="no runs: the table and plot of these episodes files together")
     args = parser.parse_args()
+    if args.arenas < 1:
+        parser.error(f"--arenas must be >= 1, got {args.arenas}")
     if args.report:
         rows = [json.loads(line) for path in args.report for line in open(path) if line.strip()]
         order = list(dict.fromkeys(r["policy"] for r in rows))
@@ -308,7 +310,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     with ProcessPoolExecutor(args.workers) as pool, open(out / "episodes.jsonl", "w") as f:
-        for chunk in pool.map(run_chunk, chunks(tasks, max(1, args.arenas))):
+        for chunk in pool.map(run_chunk, chunks(tasks, args.arenas)):
             for row in chunk:
                 rows.append(row)
                 f.write(json.dumps(row) + "\n")
