@@ -41,3 +41,14 @@ def test_a_missing_anchor_is_a_loud_failure(script: str, module: str) -> None:
                             timeout=120, env=env)
     assert result.returncode == 2
     assert "cannot run the anchor" in result.stderr and 'pip install -e ".[bench]"' in result.stderr
+
+
+def test_the_sweep_baseline_runs_the_code_it_is_given(tmp_path: Path) -> None:
+    sweep = load("sweep_throughput")
+    assert sweep.run_baseline(BENCHMARKS.parent, seeds=2, max_time=2.0, workers=1) > 0
+    with pytest.raises(RuntimeError, match="failed"):
+        sweep.run_baseline(tmp_path, seeds=2, max_time=2.0, workers=1)  # no package there
+    result = subprocess.run([sys.executable, str(BENCHMARKS / "sweep_throughput.py"),
+                             "--baseline", str(tmp_path)], capture_output=True, text=True,
+                            check=False)
+    assert result.returncode == 2 and "no swarmsearch_env package" in result.stderr
