@@ -8,6 +8,7 @@ least 90 % of runs when half the swarm drops out. Resumable (re-run to finish).
 
     python benchmarks/fault_tolerance.py                       # the full sweep
     python benchmarks/fault_tolerance.py --seeds 10            # a quicker look
+    python benchmarks/fault_tolerance.py --arenas 8            # 8 episodes a core, side by side
     python benchmarks/fault_tolerance.py --throughput          # episodes/s, local vs Ray
 """
 
@@ -107,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fractions", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75])
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--backend", choices=["local", "ray"], default="local")
+    parser.add_argument("--arenas", type=int, default=1,
+                        help="episodes of a cell side by side in one core per job (the rows "
+                             "are those of one env each, to rounding)")
     parser.add_argument("--out", default="runs/fault_tolerance.jsonl")
     parser.add_argument("--report", default="runs/fault_tolerance")
     parser.add_argument("--throughput", action="store_true",
@@ -116,8 +120,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.throughput:
         throughput(args.workers, args.throughput_seeds)
         return 0
+    if args.arenas < 1:
+        parser.error(f"--arenas must be at least 1, got {args.arenas}")
     spec = build_spec(args)
-    summary = run_sweep(spec, args.out, backend=args.backend, workers=args.workers)
+    summary = run_sweep(spec, args.out, backend=args.backend, workers=args.workers,
+                        arenas=args.arenas)
     print(f"{summary.total} episodes ({summary.done_before} already done, {summary.ran} run in "
           f"{summary.wall_time:.0f} s, {summary.episodes_per_second:.2f} episodes/s), "
           f"{summary.errors} errors; window {args.window} s, max_time {args.max_time} s")
