@@ -95,6 +95,12 @@ class Battery:
     """
 
     def __init__(self, params: BatteryParams, n: int) -> None:
+        """N full batteries at rest (see :meth:`reset`).
+
+        Args:
+            params: the battery's figures and the firmware's thresholds (all robots alike).
+            n: N, the number of robots.
+        """
         self.params = params
         self.n = int(n)
         self._soc = np.asarray(params.soc_table, dtype=float)
@@ -129,7 +135,13 @@ class Battery:
     def discharge(self, energy: np.ndarray, power: np.ndarray, dt: float) -> None:
         """One period of ``dt`` s: draw ``energy`` J (N,) of the loads (besides the
         electronics, which this adds) whose power is now ``power`` W (N,), then update the
-        voltage, batteryLow and the shutdown. A robot that has shut down draws nothing."""
+        voltage, batteryLow and the shutdown. A robot that has shut down draws nothing.
+
+        Args:
+            energy: (N,) J the loads drew over the period (negative values count as 0).
+            power: (N,) W the loads draw at the period's end (negative values count as 0).
+            dt: the period, s.
+        """
         p = self.params
         on = ~self.shut_down
         self.drawn += np.where(on, np.maximum(energy, 0.0) + p.electronics_power * dt, 0.0)

@@ -29,6 +29,12 @@ def configure_logging(level: str) -> None:
     """Log the package's records at ``level`` (one of :data:`LOG_LEVELS`) and above to stderr.
 
     Other libraries' loggers are left alone; calling it again changes the level only.
+
+    Args:
+        level: "DEBUG", "INFO", "WARNING" or "ERROR".
+
+    Raises:
+        ValueError: for a level not in :data:`LOG_LEVELS`.
     """
     if level not in LOG_LEVELS:
         raise ValueError(f"log level must be one of {', '.join(LOG_LEVELS)}, got {level!r}")

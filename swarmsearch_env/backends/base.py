@@ -33,7 +33,13 @@ class RobotBackend(Protocol):
     """One robot of the swarm as the env drives it."""
 
     def command(self, vx: float, vy: float, omega: float) -> None:
-        """Set the omnidrive command: body frame, m/s and rad/s."""
+        """Set the omnidrive command: body frame, m/s and rad/s.
+
+        Args:
+            vx: forward speed, m/s.
+            vy: leftward speed, m/s.
+            omega: turn rate, rad/s (counter-clockwise).
+        """
 
     def reading(self) -> RobotReading:
         """The latest measurement."""

@@ -59,6 +59,15 @@ class Camera:
 
     def __init__(self, spec: CameraSpec, n_robots: int, geometry: StaticGeometry,
                  walls: StaticGeometry) -> None:
+        """Set up the column rays of the N cameras.
+
+        Args:
+            spec: the camera's image size, field of view, mount and drawn heights.
+            n_robots: N, the robots in the arena (each has a camera).
+            geometry: everything static that the rays hit: the obstacles and the arena's
+                walls.
+            walls: the arena's walls alone (to tell an obstacle from a wall).
+        """
         self.spec = spec
         w = spec.width
         # column c looks through its pixel centre: +fov/2 at the left edge, -fov/2 at the right
@@ -77,7 +86,16 @@ class Camera:
         self.n = n_robots
 
     def frame(self, index: int, poses: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """(height, width, 3) uint8 picture of what robot ``index`` sees."""
+        """(height, width, 3) uint8 picture of what robot ``index`` sees.
+
+        Args:
+            index: the robot whose camera looks, 0..N-1.
+            poses: (N, 3) x, y (m), phi (rad) of every robot, arena frame.
+            radii: (N,) body radii, m (the other robots are drawn as circles of these).
+
+        Returns:
+            The RGB image, (spec.height, spec.width, 3) uint8.
+        """
         spec = self.spec
         cast = self._rays.scan_arenas
         near = cast(poses, self._first, self._everything, radii)[index]
@@ -107,7 +125,20 @@ class Camera:
 
 def sensor_image(ir: np.ndarray, max_range: float, bumper: bool, spacing: float,
                  body_radius: float, size: int = 200) -> np.ndarray:
-    """(size, size, 3) uint8 top view (forward up): body, the IR rays, the bumper ring."""
+    """(size, size, 3) uint8 top view (forward up): body, the IR rays, the bumper ring.
+
+    Args:
+        ir: (9,) IR distances, m (sensor 1 forward, then counter-clockwise); a ray is red
+            where it sees something (below ``max_range``), else green.
+        max_range: the IR sensors' range, m.
+        bumper: the bumper is pressed (the ring drawn red).
+        spacing: angle between neighbouring IR sensors, rad.
+        body_radius: the robot's radius, m.
+        size: the picture's side, px.
+
+    Returns:
+        The RGB image, (size, size, 3) uint8.
+    """
     span = body_radius + max_range + 0.05  # m from the centre to the picture's edge
     ahead = span - (np.arange(size) + 0.5) / size * 2.0 * span  # row 0 farthest ahead
     forward, left = ahead[:, None], ahead[None, :]  # column 0 farthest to the left
@@ -129,7 +160,16 @@ def sensor_image(ir: np.ndarray, max_range: float, bumper: bool, spacing: float,
 
 
 def encode(image: np.ndarray, kind: str, quality: int = 80) -> bytes:
-    """The image as JPEG or PNG bytes (``kind`` "jpeg" or "png")."""
+    """The image as JPEG or PNG bytes (``kind`` "jpeg" or "png").
+
+    Args:
+        image: (H, W, 3) RGB image (converted to uint8).
+        kind: "jpeg", or "png" (anything but "jpeg" gives PNG).
+        quality: the JPEG quality (Pillow's scale; not used for PNG).
+
+    Returns:
+        The encoded file's bytes.
+    """
     from PIL import Image
 
     buffer = io.BytesIO()

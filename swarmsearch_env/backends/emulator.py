@@ -361,7 +361,19 @@ class Faults:
     silent: bool = False  # hold every request unanswered
 
     def updated(self, changes: object) -> Faults:
-        """A copy with the keys of a JSON object changed; ValueError names a bad key or value."""
+        """A copy with the keys of a JSON object changed; ValueError names a bad key or value.
+
+        Args:
+            changes: the JSON body of ``POST /emulator/faults``: some of the fields
+                (latency and jitter s, 0..60; drop and malformed probabilities, 0..1;
+                silent a bool).
+
+        Returns:
+            The new Faults.
+
+        Raises:
+            ValueError: for a body that is not an object, an unknown key or a bad value.
+        """
         if not isinstance(changes, dict):
             raise ValueError("faults must be a JSON object")
         known = {f.name for f in fields(self)}
@@ -406,6 +418,23 @@ class EmulatedFleet:
         lockstep: bool = False,
         params: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
+        """Build the emulated robots' World from the scenario, at their start.
+
+        Args:
+            scenario: the scenario whose arena, obstacles and robots are emulated.
+            robots: the names of the scenario's robots to emulate (distinct, at least one);
+                they are simulated here whatever their kind in the swarm.
+            config: the sensor, odometry and firmware figures (default: ``EmulatorConfig()``).
+            seed: the seed of the sensor, odometry and laser noise.
+            lockstep: the world moves only on :meth:`step` and the watchdog counts simulated
+                time (else wall time).
+            params: robot name -> RobotinoParams overrides on top of the scenario's params
+                (the format of a scenario robot's ``params``).
+
+        Raises:
+            ValueError: for robots that are not distinct names of the scenario's robots, or
+                overrides of robots not emulated here or that are not valid parameters.
+        """
         specs = {r.name: r for r in scenario.robots}
         unknown = [name for name in robots if name not in specs]
         if unknown or not robots or len(set(robots)) != len(robots):
@@ -482,7 +511,12 @@ class EmulatedFleet:
         return time.monotonic() - self._t0
 
     def set_command(self, index: int, command: Sequence[float]) -> None:
-        """Hold an omnidrive command (body frame), capped at the robot's speed limits."""
+        """Hold an omnidrive command (body frame), capped at the robot's speed limits.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+            command: vx, vy (m/s) and omega (rad/s), body frame.
+        """
         p = self.params[index]
         vx, vy, omega = (float(v) for v in command)
         speed = math.hypot(vx, vy)
@@ -499,7 +533,14 @@ class EmulatedFleet:
         return self.steps * self.control_dt if self.lockstep else time.time()
 
     def step(self, steps: int = 1) -> float:
-        """Advance ``steps`` control periods; returns the sim time (s)."""
+        """Advance ``steps`` control periods; returns the sim time (s).
+
+        Args:
+            steps: the number of control periods.
+
+        Returns:
+            The simulated time after them, s.
+        """
         with self.lock:
             for _ in range(steps):
                 alive = self.now() - self.command_time < self.config.watchdog - 1e-9
@@ -514,7 +555,11 @@ class EmulatedFleet:
             return self.world.time
 
     def reset(self, seed: int | None = None) -> None:
-        """Back to the start (see ``POST /emulator/reset``); ``seed`` None: the fleet's own."""
+        """Back to the start (see ``POST /emulator/reset``); ``seed`` None: the fleet's own.
+
+        Args:
+            seed: the seed the noise restarts from (None: :attr:`seed`).
+        """
         with self.lock:
             self._start(self.seed if seed is None else seed)
 
@@ -586,7 +631,12 @@ class EmulatedFleet:
         self.scan_time = self.clock()
 
     def reset_odometry(self, index: int, pose: Sequence[float]) -> None:
-        """Set a robot's odometry pose (x, y, phi)."""
+        """Set a robot's odometry pose (x, y, phi).
+
+        Args:
+            index: the robot's index in :attr:`names`.
+            pose: x, y (m) and phi (rad, wrapped to [-pi, pi)) in the odometry frame.
+        """
         with self.lock:
             self.odometry[index] = pose
             self.odometry[index, 2] = _wrap(self.odometry[index, 2])
@@ -594,7 +644,16 @@ class EmulatedFleet:
 
     # ------------------------------------------------------------------ replies
     def odometry_reply(self, index: int) -> list[float | int]:
-        """``[x, y, phi, vx, vy, omega, counter]`` as of the last odometry update."""
+        """``[x, y, phi, vx, vy, omega, counter]`` as of the last odometry update.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            ``/data/odometry``: pose in the odometry frame (m, rad), velocity in the body
+            frame (m/s, rad/s), and the counter ``config.odometry_counter`` says (an int
+            sequence number, an int of ms or a float of s).
+        """
         with self.lock:
             counter = self.config.odometry_counter
             if counter == "sequence":
@@ -606,22 +665,52 @@ class EmulatedFleet:
             return [*self.published[index].tolist(), last]
 
     def distances_reply(self, index: int) -> list[float]:
+        """``/data/distancesensorarray``: the robot's 9 IR readings of the last step.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            9 numbers: m, or V if ``config.distance_units`` is "volts".
+        """
         with self.lock:
             return [float(v) for v in self.distances[index]]
 
     def bumper_reply(self, index: int) -> dict[str, bool]:
+        """``/data/bumper``: whether the robot's bumper is pressed.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            ``{"value": bool}``.
+        """
         with self.lock:
             return {"value": bool(self.world.bumper[index])}
 
     def shut_down(self, index: int) -> bool:
-        """True once the robot's firmware shut it down (battery empty)."""
+        """True once the robot's firmware shut it down (battery empty).
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            Whether the robot shut down.
+        """
         with self.lock:
             return bool(self.battery.shut_down[index])
 
     def power_reply(self, index: int) -> dict[str, Any]:
         """``/data/powermanagement``: the battery's terminal voltage (V), the system current
         (A), no external power, two chargers, the battery type, ``batteryLow`` and the shutdown
-        counter (s left once low, else 0). Keys: POWER_KEYS, renamed by ``power_keys``."""
+        counter (s left once low, else 0). Keys: POWER_KEYS, renamed by ``power_keys``.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            The reply object.
+        """
         with self.lock:
             b = self.battery
             values = {
@@ -638,7 +727,16 @@ class EmulatedFleet:
 
     def charger_reply(self, index: int, number: int) -> dict[str, Any]:
         """``/data/charger0|1``: keys as ROS2_Robotino's power_node reads them; on battery,
-        not charging (state strings and version assumed, FirmwareInfo)."""
+        not charging (state strings and version assumed, FirmwareInfo).
+
+        Args:
+            index: the robot's index in :attr:`names`.
+            number: the charger, 0 or 1 (its ``chargerNumber``).
+
+        Returns:
+            The reply object (``time`` in whole s of sim time, ``batteryVoltage`` V,
+            ``chargingCurrent`` A, the temperatures deg C).
+        """
         firmware = self.config.firmware
         with self.lock:
             return {"chargerNumber": number, "time": int(self.steps * self.control_dt),
@@ -650,7 +748,14 @@ class EmulatedFleet:
 
     def festool_reply(self, index: int) -> dict[str, Any]:
         """``/data/festoolcharger``: no Festool Li-ion pack in a lead-acid robot. The keys are
-        those of the firmware's festoolChargerInfo message (its REST form is unconfirmed)."""
+        those of the firmware's festoolChargerInfo message (its REST form is unconfirmed).
+
+        Args:
+            index: the robot's index in :attr:`names` (the reply is the same for all).
+
+        Returns:
+            The reply object (``time`` in whole s of sim time).
+        """
         with self.lock:
             return {"time": int(self.steps * self.control_dt), "loadingAccu": -1,
                     "accuConnected": [False, False], "externalPower": False,
@@ -658,7 +763,16 @@ class EmulatedFleet:
                     "message": "no Festool battery: this robot runs on lead-acid batteries"}
 
     def battery_reply(self, index: int) -> dict[str, Any]:
-        """``/emulator/battery``: the model's state (emulator only)."""
+        """``/emulator/battery``: the model's state (emulator only).
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            ``{"state_of_charge": 0..1, "open_circuit_voltage": V, "voltage": V,
+            "current": A, "drawn": J, "low": bool, "shutdown_counter": s,
+            "shut_down": bool}``.
+        """
         with self.lock:
             b = self.battery
             return {"state_of_charge": float(b.state_of_charge[index]),
@@ -669,12 +783,25 @@ class EmulatedFleet:
                     "shut_down": bool(b.shut_down[index])}
 
     def set_state_of_charge(self, index: int, soc: float) -> None:
-        """Set a battery's charge (emulator only), e.g. to start a run nearly empty."""
+        """Set a battery's charge (emulator only), e.g. to start a run nearly empty.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+            soc: the state of charge, 1 full, 0 empty (the endpoint takes 0..1).
+        """
         with self.lock:
             self.battery.drawn[index] = (1.0 - soc) * self.battery.params.energy
 
     def io_reply(self, index: int, what: str) -> list:
-        """The I/O arrays of ``/data/analoginputarray`` and the like."""
+        """The I/O arrays of ``/data/analoginputarray`` and the like.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+            what: "analog" (inputs), "digital" (inputs), "outputs" (digital) or "relays".
+
+        Returns:
+            The array: 8 numbers (V) for "analog", else booleans (8, or 2 relays).
+        """
         with self.lock:
             io = self.io
             array = {"analog": io.analog_inputs, "digital": io.digital_inputs,
@@ -682,22 +809,55 @@ class EmulatedFleet:
             return array[index].tolist()
 
     def set_io(self, index: int, setter: str, *args: object) -> None:
-        """Call an IOBank setter under the lock; ValueError (a 400) for a bad body."""
+        """Call an IOBank setter under the lock; ValueError (a 400) for a bad body.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+            setter: the name of the :class:`~.firmware.IOBank` method ("set_one", "set_all",
+                "set_power_output" or "set_inputs").
+            *args: that method's arguments after the index (e.g. the kind and the body).
+
+        Raises:
+            ValueError: the setter's, for a body it refuses.
+        """
         with self.lock:
             getattr(self.io, setter)(index, *args)
 
     def inputs_reply(self, index: int) -> dict[str, list]:
+        """``/emulator/io``: what is on the robot's inputs.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            ``{"analog": [8 numbers, V], "digital": [8 bools]}``.
+        """
         with self.lock:
             return self.io.inputs_reply(index)
 
     def output_current_reply(self, index: int) -> dict[str, float]:
+        """``/data/poweroutputcurrent``: the power output's current over the last step.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            ``{"current": A}`` (0 once the robot shut down).
+        """
         with self.lock:
             return {"current": float(self.output_current[index])}
 
     def scan_reply(self, index: int) -> dict[str, Any]:
         """``/data/scan0`` (the wiki's keys): the last scan, ranges in m (4 decimals), the
         beams without return as ``scan_no_return``; intensities 0 (no reflectivity model);
-        ``stamp`` in s on the emulator's clock; ``angle_max`` the last beam's angle."""
+        ``stamp`` in s on the emulator's clock; ``angle_max`` the last beam's angle.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            The reply object (angles rad, times s, ranges m).
+        """
         spec = self.laser_spec
         with self.lock:
             ranges = np.round(self.scan[index], 4)
@@ -713,7 +873,14 @@ class EmulatedFleet:
                     "intensities": [0.0] * n}
 
     def camera_image(self, index: int) -> bytes:
-        """``/cam0``: JPEG of what the robot's camera sees (a simple rendering)."""
+        """``/cam0``: JPEG of what the robot's camera sees (a simple rendering).
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            The JPEG file's bytes (``config.camera`` gives its size and quality).
+        """
         with self.lock:
             if self._camera is None:
                 self._camera = Camera(self.config.camera, len(self.names), self.geometry,
@@ -722,7 +889,14 @@ class EmulatedFleet:
         return encode(frame, "jpeg", self.config.camera.quality)
 
     def sensor_image(self, index: int) -> bytes:
-        """``/sensorimage``: PNG of the IR rays and the bumper."""
+        """``/sensorimage``: PNG of the IR rays and the bumper.
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            The PNG file's bytes (200 x 200 px; the IR distances without noise).
+        """
         with self.lock:
             ir = self.ir.read(self.world.poses, self.geometry, self.world.poses[:, :2],
                               self.world.body_radius)[index]  # without noise: a picture
@@ -732,6 +906,15 @@ class EmulatedFleet:
         return encode(image, "png")
 
     def pose_reply(self, index: int) -> dict[str, float | int]:
+        """``/data/pose``: the localisation pose of the last step (arena frame, with noise).
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            ``{"x": m, "y": m, "phi": rad, "errx": m, "erry": m, "errphi": rad, "seq": int}``:
+            the errors are the configured ``pose_noise`` stds, ``seq`` the steps so far.
+        """
         with self.lock:
             x, y, phi = self.localisation[index].tolist()
             sxy, sphi = self.config.pose_noise
@@ -739,6 +922,15 @@ class EmulatedFleet:
                     "seq": self.steps}
 
     def truth_reply(self, index: int) -> dict[str, float]:
+        """``/emulator/truth``: the robot's true state (emulator only).
+
+        Args:
+            index: the robot's index in :attr:`names`.
+
+        Returns:
+            ``{"x": m, "y": m, "phi": rad, "vx": m/s, "vy": m/s, "omega": rad/s,
+            "time": s}``: arena-frame pose and global velocity, and the sim time.
+        """
         with self.lock:
             x, y, phi = self.world.poses[index].tolist()
             vx, vy, omega = self.world.velocities[index].tolist()
@@ -1370,13 +1562,31 @@ class Emulator:
             self._threads.append(thread)
 
     def step(self, steps: int = 1) -> float:
-        """Lockstep only: advance ``steps`` control periods in-process; returns the sim time."""
+        """Lockstep only: advance ``steps`` control periods in-process; returns the sim time.
+
+        Args:
+            steps: the number of control periods.
+
+        Returns:
+            The simulated time after them, s.
+
+        Raises:
+            RuntimeError: for an emulator in real time.
+        """
         if not self.lockstep:
             raise RuntimeError("step() is for lockstep emulators; this one runs in real time")
         return self.fleet.step(steps)
 
     def reset(self, seed: int | None = None) -> None:
-        """Lockstep only: the fleet back to its start, noise reseeded (``POST /emulator/reset``)."""
+        """Lockstep only: the fleet back to its start, noise reseeded (``POST /emulator/reset``).
+
+        Args:
+            seed: the seed the noise restarts from, the fleet's and the interface faults'
+                (None: :attr:`seed`).
+
+        Raises:
+            RuntimeError: for an emulator in real time.
+        """
         if not self.lockstep:
             raise RuntimeError("reset() is for lockstep emulators; this one runs in real time")
         self.fleet.reset(seed)
@@ -1428,6 +1638,18 @@ class EmulatorProcess:
         extra_args: Sequence[str] = (),
         ready_timeout: float = 30.0,
     ) -> None:
+        """Prepare the child's command line (:meth:`start` runs it).
+
+        Args:
+            scenario: a scenario name or YAML file (``--scenario``).
+            robots: the names of the robots to emulate (``--robots``).
+            base_port: the first robot's port, the next ones count up (0: free ports).
+            lockstep: move only on ``POST /emulator/step`` (``--lockstep``).
+            seed: the seed of the sensor and odometry noise (``--seed``).
+            extra_args: more command line options of the emulator, e.g.
+                ``("--odometry-rate", "20")``.
+            ready_timeout: s that :meth:`start` waits for the ready lines.
+        """
         self.robots = list(robots)
         self.args = [
             sys.executable, "-m", "swarmsearch_env.backends.emulator", "--scenario", scenario,
@@ -1508,6 +1730,21 @@ def run_emulator(
 
     Prints ``<robot> <url>`` per robot, flushed, once all ports are bound.
     ``params``: robot name -> RobotinoParams overrides (see EmulatedFleet).
+
+    Args:
+        scenario_name_or_path: a scenario name or YAML file.
+        robots: the names of the robots to emulate (None: the scenario's robots of kind
+            "real").
+        base_port: the first robot's port, the next ones count up (0: free ports).
+        host: the address to bind.
+        lockstep: move only on ``POST /emulator/step`` instead of in real time.
+        seed: the seed of the sensor and odometry noise.
+        config: the sensor, odometry and firmware figures (default: ``EmulatorConfig()``).
+        params: robot name -> RobotinoParams overrides on top of the scenario's.
+
+    Raises:
+        ValueError: for a bad scenario, robots, port range or overrides.
+        OSError: when a port cannot be bound.
     """
     emulator = Emulator(scenario_name_or_path, robots, base_port=base_port, host=host,
                         lockstep=lockstep, seed=seed, config=config or EmulatorConfig(),
@@ -1570,7 +1807,18 @@ def _params_overrides(items: Sequence[str], scenario_name: str,
 
 def main(argv: Sequence[str] | None = None,
          prog: str = "python -m swarmsearch_env.backends.emulator") -> int:
-    """Command line entry point; returns the exit status (``prog`` names it in the help)."""
+    """Command line entry point; returns the exit status (``prog`` names it in the help).
+
+    Args:
+        argv: the arguments (None: ``sys.argv[1:]``).
+        prog: the program's name in the usage and help.
+
+    Returns:
+        0 after a clean stop, 1 when the ports cannot be bound (the reason on stderr).
+
+    Raises:
+        SystemExit: for bad arguments (argparse's usage error, status 2).
+    """
     parser = argparse.ArgumentParser(
         prog=prog,
         description="Serve emulated Robotinos over their REST interface (one port per robot).",
@@ -1638,7 +1886,17 @@ def main(argv: Sequence[str] | None = None,
 
 
 def bind_error_help(host: str, port: int, exc: OSError) -> str:
-    """What to do when the emulator cannot bind ``host:port`` (the message of ``main``)."""
+    """What to do when the emulator cannot bind ``host:port`` (the message of ``main``).
+
+    Args:
+        host: the address it tried to bind.
+        port: the (first) port it tried to bind.
+        exc: the error that binding raised.
+
+    Returns:
+        The message: the error and, for a port below 1024 without permission, a port in use
+        or an address not of this machine, what to do about it.
+    """
     message = f"error: cannot serve on {host}:{port}: {exc}"
     if exc.errno in (errno.EACCES, errno.EPERM) and 0 < port < 1024:
         python = os.path.realpath(sys.executable)

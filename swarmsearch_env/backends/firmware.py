@@ -94,7 +94,14 @@ class FirmwareInfo:
         return reply
 
     def service_status(self, name: str) -> list[str] | None:
-        """``/data/servicestatus/NAME``: text lines, or None for a service it does not have."""
+        """``/data/servicestatus/NAME``: text lines, or None for a service it does not have.
+
+        Args:
+            name: the service's name, e.g. "restapid".
+
+        Returns:
+            The status lines (as ``systemctl status`` prints them), or None.
+        """
         for _, services in self.services:
             for service, running in services:
                 if service == name:
@@ -141,6 +148,11 @@ class IOBank:
     """
 
     def __init__(self, n: int) -> None:
+        """Everything off (see :meth:`reset`).
+
+        Args:
+            n: N, the number of robots.
+        """
         self.n = int(n)
         self.reset()
 
@@ -153,7 +165,16 @@ class IOBank:
         self.power_output = np.zeros(self.n)  # % of the battery voltage, -100..100
 
     def set_one(self, index: int, kind: str, body: object) -> None:
-        """``{"num": k, "val": bool}`` for a digital output or relay (``kind``)."""
+        """``{"num": k, "val": bool}`` for a digital output or relay (``kind``).
+
+        Args:
+            index: the robot, 0..N-1.
+            kind: "digitaloutput" for a digital output; anything else sets a relay ("relay").
+            body: the request's JSON body.
+
+        Raises:
+            ValueError: for a body that is not ``{"num": k, "val": bool}`` with k in range.
+        """
         target, n = ((self.digital_outputs, N_DIGITAL) if kind == "digitaloutput"
                      else (self.relays, N_RELAYS))
         if not isinstance(body, dict) or set(body) != {"num", "val"}:
@@ -162,13 +183,31 @@ class IOBank:
         target[index, _index(body["num"], n, "num")] = _flag(body["val"], "val")
 
     def set_all(self, index: int, kind: str, body: object) -> None:
-        """A JSON array of booleans for all digital outputs or relays (``kind``)."""
+        """A JSON array of booleans for all digital outputs or relays (``kind``).
+
+        Args:
+            index: the robot, 0..N-1.
+            kind: "digitaloutputarray" for the digital outputs; anything else sets the relays
+                ("relayarray").
+            body: the request's JSON body: 8 booleans (outputs) or 2 (relays).
+
+        Raises:
+            ValueError: for a body that is not an array of as many booleans (or 0 / 1).
+        """
         target, n = ((self.digital_outputs, N_DIGITAL) if kind == "digitaloutputarray"
                      else (self.relays, N_RELAYS))
         target[index] = _flags(body, n, "the body")
 
     def set_power_output(self, index: int, body: object) -> None:
-        """``{"value": -100..100}`` (% of the battery voltage)."""
+        """``{"value": -100..100}`` (% of the battery voltage).
+
+        Args:
+            index: the robot, 0..N-1.
+            body: the request's JSON body.
+
+        Raises:
+            ValueError: for a body that is not ``{"value": v}`` with a number v in -100..100.
+        """
         value = body.get("value") if isinstance(body, dict) and set(body) == {"value"} else None
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                 math.isfinite(value) and -100.0 <= value <= 100.0):
@@ -177,7 +216,15 @@ class IOBank:
 
     def set_inputs(self, index: int, body: object) -> None:
         """``/emulator/io {"analog": [8 numbers in 0..10 V], "digital": [8 bools]}``, keys
-        optional: what the lab's wiring puts on the inputs."""
+        optional: what the lab's wiring puts on the inputs.
+
+        Args:
+            index: the robot, 0..N-1.
+            body: the request's JSON body.
+
+        Raises:
+            ValueError: for unknown keys, or values not 8 numbers in 0..10 V / 8 booleans.
+        """
         if not isinstance(body, dict) or not set(body) <= {"analog", "digital"}:
             raise ValueError('expected {"analog": [8 numbers], "digital": [8 booleans]} '
                              "(keys optional)")
@@ -193,6 +240,14 @@ class IOBank:
             self.digital_inputs[index] = _flags(body["digital"], N_DIGITAL, "digital")
 
     def inputs_reply(self, index: int) -> dict[str, list]:
+        """``/emulator/io``: the inputs of one robot.
+
+        Args:
+            index: the robot, 0..N-1.
+
+        Returns:
+            ``{"analog": [8 numbers, V], "digital": [8 bools]}``.
+        """
         return {"analog": self.analog_inputs[index].tolist(),
                 "digital": self.digital_inputs[index].tolist()}
 
@@ -205,6 +260,16 @@ def power_output_current(params: Sequence[RobotinoParams], percent: np.ndarray,
     friction and ``load`` N m: k_t I = k_c + k_l w + load with U = R I + k_m w, so w = (k_t U
     / R - k_c - load) / (k_t k_m / R + k_l) if that is positive, else the motor stalls and I =
     U / R. Symmetric in the sign of U.
+
+    Args:
+        params: the N robots' parameters (their drive motor's resistance, constants and
+            friction).
+        percent: (N,) the power output's setting, % of the battery voltage, -100..100.
+        battery_voltage: (N,) the batteries' terminal voltage, V.
+        load: N m on the motor's shaft (0: running free).
+
+    Returns:
+        (N,) the current, A, with the sign of ``percent``.
     """
     res = np.array([p.resistance for p in params])
     k_t = np.array([p.torque_constant for p in params])

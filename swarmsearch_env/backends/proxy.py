@@ -137,7 +137,15 @@ def _counted(counts: collections.Counter[str]) -> str:
 def compose_pose(initial: Sequence[float] | np.ndarray, local: Sequence[float] | np.ndarray) -> (
     np.ndarray
 ):
-    """Arena pose (3,) of a pose given in a frame whose origin sits at ``initial`` (arena frame)."""
+    """Arena pose (3,) of a pose given in a frame whose origin sits at ``initial`` (arena frame).
+
+    Args:
+        initial: x, y (m), phi (rad) of the frame's origin in the arena frame.
+        local: x, y (m), phi (rad) in that frame (e.g. the odometry).
+
+    Returns:
+        (3,) x, y (m), phi (rad, wrapped to [-pi, pi)) in the arena frame.
+    """
     x0, y0, phi0 = (float(v) for v in initial)
     x, y, phi = (float(v) for v in local)
     c, s = math.cos(phi0), math.sin(phi0)
@@ -172,18 +180,8 @@ class _SeqTracker:
 class RealRobotProxy:
     """Stands in the swarm for one real robot reached over its REST interface.
 
-    ``initial_pose`` (x, y, phi) is the robot's arena pose where its odometry
-    starts; ``control_dt`` (s) the resend and poll period of the background
-    thread; ``timeout`` (s) per request; ``fail_after`` (s) without a valid
-    reply (or with only impossible poses) before the robot counts as lost;
-    ``command_timeout`` (s): the thread sends zero instead of a command that
-    was not renewed for this long (so a stalled env does not leave the robot
-    driving). ``arena_bounds`` (xmin, xmax, ymin, ymax) and ``max_speed``
-    (m/s) are what a measured pose is checked against (see the module
-    docstring; None: no such check). ``distance_units``, ``pose_url`` and
-    ``sid`` and ``odometry_counter`` go to the :class:`RobotinoClient`.
-    ``battery_every`` (poll rounds, 0: never) and ``shutdown_voltage`` (V) are the battery
-    checks of the module docstring.
+    The arguments are those of ``__init__``; the checks and the failure rules are in the
+    module docstring.
     """
 
     def __init__(
@@ -206,6 +204,42 @@ class RealRobotProxy:
         battery_every: int = 10,
         shutdown_voltage: float = SHUTDOWN_VOLTAGE,
     ) -> None:
+        """Set up the proxy and its client; no request is sent yet.
+
+        Args:
+            name: the robot's name (in the swarm and in the log).
+            base_url: the robot's REST interface, e.g. ``"http://192.168.0.1"``.
+            initial_pose: x, y (m), phi (rad): the robot's arena pose where its odometry
+                starts.
+            control_dt: s, the resend and poll period of the background thread (and the
+                period a poll round counts in the jump check).
+            timeout: s per request.
+            fail_after: s without a valid reply (or with only impossible poses) before the
+                robot counts as lost.
+            distance_units: what ``/data/distancesensorarray`` gives, "metres" or "volts"
+                (for the :class:`RobotinoClient`).
+            pose_source: "odometry" (composed with ``initial_pose``) or "localisation"
+                (``/data/pose``, in the arena frame).
+            pose_url: where ``/data/pose`` is served (for the :class:`RobotinoClient`; None:
+                the robot's host on port 8154).
+            sid: the client session's name (for the :class:`RobotinoClient`).
+            command_timeout: s: the thread sends zero instead of a command that was not
+                renewed for this long (so a stalled env does not leave the robot driving).
+            arena_bounds: (xmin, xmax, ymin, ymax), m, that a measured pose is checked
+                against (None: no such check).
+            max_speed: m/s that a measured pose's jump is checked against (None: no such
+                check).
+            odometry_counter: what the odometry's seventh value is (for the
+                :class:`RobotinoClient`).
+            battery_every: poll rounds between battery readings (0: never).
+            shutdown_voltage: V: a battery reading at or below it fails the robot ("battery
+                empty").
+
+        Raises:
+            ValueError: for an initial pose that is not 3 finite numbers, an unknown pose
+                source, periods, speeds, voltages or bounds out of range, or a bad client
+                argument.
+        """
         pose = np.asarray(initial_pose, dtype=float)
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
             raise ValueError(f"initial_pose must be 3 finite numbers, got {initial_pose!r}")
@@ -282,7 +316,16 @@ class RealRobotProxy:
 
     # ------------------------------------------------------------------ the env's side
     def command(self, vx: float, vy: float, omega: float) -> None:
-        """Set the omnidrive command (body frame, m/s and rad/s); the thread sends it at once."""
+        """Set the omnidrive command (body frame, m/s and rad/s); the thread sends it at once.
+
+        Args:
+            vx: forward speed, m/s.
+            vy: leftward speed, m/s.
+            omega: turn rate, rad/s (counter-clockwise).
+
+        Raises:
+            ValueError: for a command that is not finite.
+        """
         command = (float(vx), float(vy), float(omega))
         if not all(math.isfinite(v) for v in command):
             raise ValueError(f"{self.name}: command must be finite, got {command}")
@@ -367,7 +410,11 @@ class RealRobotProxy:
             return self._impossible
 
     def give_up(self, reason: str) -> None:
-        """Fail the proxy for a reason found by the caller; it stops talking to the robot."""
+        """Fail the proxy for a reason found by the caller; it stops talking to the robot.
+
+        Args:
+            reason: why (what :attr:`failure` then says); ignored if it failed already.
+        """
         with self._lock:
             if not self._failed:
                 self._fail(reason)

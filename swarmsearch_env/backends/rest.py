@@ -78,6 +78,12 @@ class RobotUnreachable(RobotinoError):
     """No reply: connection refused, reset or closed without a reply, or timed out."""
 
     def __init__(self, message: str, *, timed_out: bool = False) -> None:
+        """The error with its message.
+
+        Args:
+            message: what failed, e.g. ``"GET host:80/data/odometry: timed out after 0.25 s"``.
+            timed_out: the request timed out (kept as :attr:`timed_out`).
+        """
         super().__init__(message)
         self.timed_out = timed_out
 
@@ -90,6 +96,12 @@ class RequestRejected(RobotinoError):
     """The robot answered with an HTTP error status (e.g. 404 for an unknown endpoint)."""
 
     def __init__(self, status: int, message: str) -> None:
+        """The error as ``"HTTP <status>: <message>"``.
+
+        Args:
+            status: the HTTP status code (kept as :attr:`status`).
+            message: the request and the start of the reply body.
+        """
         super().__init__(f"HTTP {status}: {message}")
         self.status = status
 
@@ -190,17 +202,7 @@ def _mapping(value: object, what: str) -> dict[str, Any]:
 class RobotinoClient:
     """A keep-alive HTTP client of one Robotino (or one emulated robot).
 
-    ``base_url`` is e.g. ``"http://192.168.0.1"`` (port 80) or
-    ``"http://127.0.0.1:8081"``; ``timeout`` (s) bounds each socket operation
-    (connect, send, each wait for reply data), so a robot that stops answering
-    raises :class:`RobotUnreachable` after about ``timeout``. ``sid`` names the
-    client session (``?sid=NAME`` on every request). ``distance_units`` says
-    what ``/data/distancesensorarray`` gives: "metres" (used as is) or "volts"
-    (mapped to metres through the IR characteristic of ``ir_spec``).
-    ``pose_url`` is where ``/data/pose`` is served; None means the robot's host
-    on port 8154 (the emulator serves it on its own port: pass ``base_url``).
-    ``odometry_counter`` says what the odometry's seventh value is (see the module
-    docstring).
+    The arguments are those of ``__init__``.
     """
 
     def __init__(
@@ -214,6 +216,26 @@ class RobotinoClient:
         pose_url: str | None = None,
         odometry_counter: str = "sequence",
     ) -> None:
+        """Set up the client; the connection opens with the first request.
+
+        Args:
+            base_url: e.g. ``"http://192.168.0.1"`` (port 80) or ``"http://127.0.0.1:8081"``.
+            timeout: s that bound each socket operation (connect, send, each wait for reply
+                data), so a robot that stops answering raises :class:`RobotUnreachable`
+                after about ``timeout``.
+            sid: names the client session (``?sid=NAME`` on every request; None: no query).
+            distance_units: what ``/data/distancesensorarray`` gives: "metres" (used as is)
+                or "volts" (mapped to metres through the IR characteristic of ``ir_spec``).
+            ir_spec: the IR sensors' characteristic (default: ``IRSpec()``).
+            pose_url: where ``/data/pose`` is served; None means the robot's host on port
+                8154 (the emulator serves it on its own port: pass ``base_url``).
+            odometry_counter: what the odometry's seventh value is: "sequence",
+                "timestamp-ms" or "timestamp-s" (see the module docstring).
+
+        Raises:
+            ValueError: for an unknown ``odometry_counter`` or ``distance_units``, a
+                timeout that is not a positive number, or a URL that is not http(s)://.
+        """
         if odometry_counter not in ODOMETRY_COUNTERS:
             raise ValueError(f"odometry_counter must be one of {ODOMETRY_COUNTERS}, got "
                              f"{odometry_counter!r}")
@@ -276,7 +298,18 @@ class RobotinoClient:
             raise MalformedReply(f"{path}: reply is not JSON: {data[:80]!r}") from exc
 
     def set_omnidrive(self, vx: float, vy: float, omega: float) -> None:
-        """Command body-frame velocity (m/s, m/s, rad/s); the robot stops ~0.2 s after the last."""
+        """Command body-frame velocity (m/s, m/s, rad/s); the robot stops ~0.2 s after the last.
+
+        Args:
+            vx: forward speed, m/s.
+            vy: leftward speed, m/s.
+            omega: turn rate, rad/s (counter-clockwise).
+
+        Raises:
+            ValueError: for a command that is not finite.
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         command = [float(vx), float(vy), float(omega)]
         if not all(math.isfinite(v) for v in command):
             raise ValueError(f"omnidrive command must be finite, got {command}")
@@ -365,17 +398,48 @@ class RobotinoClient:
 
         A real robot's REST interface has no such endpoint (404, RequestRejected);
         reset a real robot's odometry with Festo's own tools before a run.
+
+        Args:
+            x: m, odometry frame.
+            y: m, odometry frame.
+            phi: rad.
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
         """
         self._send("POST", "/emulator/odometry/reset", {"x": x, "y": y, "phi": phi})
 
     def emulator_step(self, steps: int = 1) -> float:
-        """Advance a lockstep emulator by ``steps`` control periods; returns its sim time (s)."""
+        """Advance a lockstep emulator by ``steps`` control periods; returns its sim time (s).
+
+        Args:
+            steps: the number of control periods (the emulator takes 1..100 a request).
+
+        Returns:
+            The emulator's simulated time after them, s.
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, _ = self._call("POST", "/emulator/step", {"steps": int(steps)})
         return _finite(_mapping(value, "/emulator/step").get("time"), "/emulator/step.time")
 
     def emulator_reset(self, seed: int | None = None) -> list[str]:
         """Put a lockstep emulator's robots back to their start, noise reseeded with ``seed``
-        (``POST /emulator/reset``); returns the names of the robots it serves."""
+        (``POST /emulator/reset``); returns the names of the robots it serves.
+
+        Args:
+            seed: the seed of the emulator's noise (None: the emulator's ``--seed``).
+
+        Returns:
+            The names of the robots the emulator serves.
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, _ = self._call("POST", "/emulator/reset", {} if seed is None else {"seed": seed})
         robots = _mapping(value, "/emulator/reset").get("robots")
         if not isinstance(robots, list) or not all(isinstance(r, str) for r in robots):
@@ -389,7 +453,19 @@ class RobotinoClient:
         return {key: _finite(v, f"/emulator/truth.{key}") for key, v in truth.items()}
 
     def emulator_faults(self, **faults: float | bool) -> dict[str, Any]:
-        """Set some faults (latency, jitter, drop, malformed, silent); returns all of them."""
+        """Set some faults (latency, jitter, drop, malformed, silent); returns all of them.
+
+        Args:
+            **faults: the faults to change: ``latency`` and ``jitter`` (s), ``drop`` and
+                ``malformed`` (probabilities), ``silent`` (bool).
+
+        Returns:
+            All the robot's interface faults after the change, as the emulator replies.
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, _ = self._call("POST", "/emulator/faults", faults)
         return _mapping(value, "/emulator/faults")
 
