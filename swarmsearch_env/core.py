@@ -241,7 +241,21 @@ def build_observations(
 def step_rewards(w: RewardWeights, previous_fitness: np.ndarray, fitness: np.ndarray,
                  collisions: np.ndarray, energy: np.ndarray,
                  newly_found: bool | np.ndarray) -> np.ndarray:
-    """Per-robot reward of one step (the terms of :class:`~.config.RewardWeights`)."""
+    """Per-robot reward of one step (the terms of :class:`~.config.RewardWeights`).
+
+    Args:
+        w: the reward weights.
+        previous_fitness: (..., N) each robot's fitness before the step (fitness units; m for
+            the distance field).
+        fitness: (..., N) each robot's fitness after the step.
+        collisions: (..., N) contacts each robot began this step.
+        energy: (..., N) energy each robot drew from its battery this step, J.
+        newly_found: whether the target was found this step (a bool, or an array that
+            broadcasts against the robots, e.g. (A, 1)).
+
+    Returns:
+        (..., N) float rewards.
+    """
     reward = (w.improvement * (previous_fitness - fitness)
               - w.time - w.collision * collisions - w.energy * energy)
     return reward + w.found * np.asarray(newly_found, dtype=float)
@@ -253,7 +267,27 @@ def metrics_record(
     robot: np.ndarray, path_length: np.ndarray, dropped: np.ndarray, faults: list[dict],
     messages_sent: int, messages_lost: int,
 ) -> dict[str, Any]:
-    """Per-episode figures of one arena, as ``episode_metrics`` reports them."""
+    """Per-episode figures of one arena, as ``episode_metrics`` reports them.
+
+    Args:
+        scenario: the scenario the arena played (its name is reported).
+        names: the N robot names, in robot order.
+        found: whether the target was found.
+        found_time: when it was found, s (None if not found).
+        time: the episode's simulated time so far, s.
+        finder: the name of the robot that found it (None if not found).
+        energy: (N,) energy each robot drew from its battery, J.
+        static: (N,) contacts each robot began with walls and obstacles.
+        robot: (N,) contacts each robot began with other robots.
+        path_length: (N,) metres each robot travelled.
+        dropped: (N,) bool, robots that dropped out (reported as ``"failed"``).
+        faults: the fault log, one dict per event.
+        messages_sent: messages sent this episode.
+        messages_lost: messages lost this episode.
+
+    Returns:
+        A JSON-ready dict: per-robot figures keyed by robot name, and their totals.
+    """
     return {
         "scenario": scenario.name,
         "n_robots": len(names),
@@ -285,6 +319,16 @@ def action_array(value: Any, who: str) -> np.ndarray:
 
     Strings (even numeric ones), complex numbers and integers too large for a float are
     refused: numpy would turn the first into numbers and drop imaginary parts.
+
+    Args:
+        value: an array-like of actions or commands.
+        who: what to call it in the error message (e.g. an agent's name).
+
+    Returns:
+        ``value`` as a float array of its own shape.
+
+    Raises:
+        ValueError: if ``value`` is ragged or holds anything but real numbers.
     """
     try:
         a = np.asarray(value)
@@ -332,19 +376,7 @@ def scale_actions(actions: np.ndarray, limits: np.ndarray) -> np.ndarray:
 class SwarmCore:
     """A arenas of one configuration, stepped together (see the module docstring).
 
-    Args:
-        scenario: the scenario every arena plays (a Scenario, a name or "random"), or a
-            sequence of them: arena ``a`` plays the ``a % len``-th (same robots, timing and
-            comms in all).
-        config: the options (default: ``EnvConfig()``).
-        n_arenas: A.
-        layouts: a callable returning a Scenario: every arena (re)start takes a new layout
-            from it (as ``config.randomize_layout`` does with layouts of its own).
-        real_robots: robot name -> URL of robots driven through their REST interface
-            (robots of kind "real" in the scenario are too); A = 1 only.
-        proxy_mode: the real robots' pacing, "real-time" or "lockstep" (an emulator
-            started with ``--lockstep``); see :class:`~.backends.fleet.RealRobots`.
-        proxy_options: keyword arguments of every real robot's proxy.
+    The constructor's arguments are documented on ``__init__``.
     """
 
     def __init__(self, scenario: str | Scenario | Sequence[str | Scenario],
@@ -352,6 +384,28 @@ class SwarmCore:
                  n_arenas: int = 1, *, layouts: LayoutSource | None = None,
                  real_robots: Mapping[str, str] | None = None, proxy_mode: str = "real-time",
                  proxy_options: Mapping[str, Any] | None = None) -> None:
+        """The core of ``n_arenas`` arenas of ``scenario`` (call :meth:`reset` first).
+
+        Args:
+            scenario: the scenario every arena plays (a Scenario, a name or "random"), or a
+                sequence of them: arena ``a`` plays the ``a % len``-th (same robots, timing
+                and comms in all).
+            config: the options (default: ``EnvConfig()``).
+            n_arenas: A.
+            layouts: a callable returning a Scenario: every arena (re)start takes a new
+                layout from it (as ``config.randomize_layout`` does with layouts of its own).
+            real_robots: robot name -> URL of robots driven through their REST interface
+                (robots of kind "real" in the scenario are too); A = 1 only.
+            proxy_mode: the real robots' pacing, "real-time" or "lockstep" (an emulator
+                started with ``--lockstep``); see :class:`~.backends.fleet.RealRobots`.
+            proxy_options: keyword arguments of every real robot's proxy.
+
+        Raises:
+            ValueError: for a bad config, ``n_arenas``, ``proxy_mode`` or option mix
+                (e.g. ``layouts`` with ``randomize_layout``), scenarios that differ in
+                robots, timing or comms, real robots with A > 1, or a ``max_time`` shorter
+                than one control step.
+        """
         config = EnvConfig() if config is None else config
         if not isinstance(config, EnvConfig):
             raise ValueError(f"config must be an EnvConfig, got {config!r}")
@@ -437,7 +491,14 @@ class SwarmCore:
     # ------------------------------------------------------------------ reset
     def seed(self, seed: int) -> None:
         """Seed every arena's stream: arena ``a`` from ``arena_stream(seed, a)`` (and the
-        real robots' emulator seeds from ``seed``)."""
+        real robots' emulator seeds from ``seed``).
+
+        Args:
+            seed: an integer >= 0.
+
+        Raises:
+            ValueError: if ``seed`` is None or not an integer >= 0.
+        """
         seed = check_seed(seed)
         if seed is None:
             raise ValueError("seed must be an integer >= 0, got None")
@@ -499,7 +560,18 @@ class SwarmCore:
         return self._last_obs.copy()
 
     def arena_mask(self, arenas: Any) -> np.ndarray:
-        """(A,) bool of ``arenas``: a boolean mask of length A, or integer arena indices."""
+        """(A,) bool of ``arenas``: a boolean mask of length A, or integer arena indices.
+
+        Args:
+            arenas: a boolean mask of shape (A,), or a 1-D sequence of arena indices in
+                [0, A) (possibly empty).
+
+        Returns:
+            A new (A,) bool mask.
+
+        Raises:
+            ValueError: if ``arenas`` is neither.
+        """
         A = self.n_arenas
         try:
             a = np.asarray(arenas)
@@ -710,6 +782,17 @@ class SwarmCore:
         Those of robots that are not live are ignored (zero); a non-finite one of a
         live robot raises ValueError naming the arena and robot, as do commands
         that are not real numbers.
+
+        Args:
+            commands: (A, N, 3) commands in the action space's units (m/s and rad/s, or V
+                with ``action_type="voltage"``).
+
+        Returns:
+            (A, N, 3) float commands within ``[low, high]``, zero for robots not live.
+
+        Raises:
+            ValueError: for a wrong shape, values that are not real numbers, or a
+                non-finite command of a live robot.
         """
         commands = action_array(commands, "commands")
         shape = (self.n_arenas, self.n_robots, 3)
@@ -813,6 +896,13 @@ class SwarmCore:
         path lengths, faults, messages (and the real robots' link statistics).
 
         For an ended arena, the figures as it ended (it is held until restarted).
+
+        Args:
+            a: the arena index.
+
+        Returns:
+            The dict of :func:`metrics_record`, with the real robots' ``"real_robots"``
+            statistics and ``"real_time_overruns"`` (empty and 0 without real robots).
         """
         if a in self._final_metrics:
             return self._final_metrics[a]

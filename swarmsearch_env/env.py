@@ -274,9 +274,26 @@ class SwarmSearchEnv(ParallelEnv):
 
     # ----------------------------------------------------------------- spaces
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        """The observation space of one agent (the same for every agent).
+
+        Args:
+            agent: the agent's name, e.g. ``"robot_1"``.
+
+        Returns:
+            A float32 ``Box`` of shape ``(obs_size,)`` (the layout in the module docstring).
+        """
         return self._observation_spaces[agent]
 
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        """The action space of one agent, from its robot's limits.
+
+        Args:
+            agent: the agent's name, e.g. ``"robot_1"``.
+
+        Returns:
+            A float32 ``Box`` of shape ``(3,)``: ``[vx, vy, omega]`` in m/s and rad/s, or
+            with ``action_type="voltage"`` the three motor voltages, V.
+        """
         return self._action_spaces[agent]
 
     # ----------------------------------------------------------------- reset
@@ -493,9 +510,23 @@ class raw_env(parallel_to_aec_wrapper):  # noqa: N801 - PettingZoo's name
     """
 
     def __init__(self, scenario: str | Any = "paper-arena", **options: Any) -> None:
+        """The AEC env over ``parallel_env(scenario, **options)``.
+
+        Args:
+            scenario: a scenario name, "random" or a Scenario.
+            **options: the keyword arguments of :func:`parallel_env`.
+        """
         super().__init__(parallel_env(scenario, **options))
 
 
 def env(scenario: str | Any = "paper-arena", **options: Any) -> OrderEnforcingWrapper:
-    """The AEC version: :class:`raw_env` under PettingZoo's ``OrderEnforcingWrapper``."""
+    """The AEC version: :class:`raw_env` under PettingZoo's ``OrderEnforcingWrapper``.
+
+    Args:
+        scenario: a scenario name, "random" or a Scenario.
+        **options: the keyword arguments of :func:`parallel_env`.
+
+    Returns:
+        The wrapped AEC env.
+    """
     return OrderEnforcingWrapper(raw_env(scenario, **options))

@@ -114,6 +114,19 @@ def make_config(name: str, preset: str | None = None, **params: Any) -> Any:
 
     ``avoidance`` may be an :class:`AvoidanceConfig` or a dict of its fields;
     ``max_speed=None`` keeps the default. Unknown names raise ValueError.
+
+    Args:
+        name: a key of :data:`POLICIES`.
+        preset: a key of :data:`PRESETS` for that policy (e.g. ``"paper"``), or None.
+        **params: config fields, overriding the preset's; a value of None is skipped
+            (the preset's or the default stays).
+
+    Returns:
+        The policy's config dataclass instance (e.g. a :class:`MechanicalPSOConfig`).
+
+    Raises:
+        ValueError: for an unknown policy, parameter or preset, or an ``avoidance`` dict
+            that :class:`AvoidanceConfig` refuses.
     """
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; known: {sorted(POLICIES)}")

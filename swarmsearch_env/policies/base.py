@@ -57,11 +57,22 @@ class Policy(ABC):
 
     @abstractmethod
     def reset(self, seed: int | None = None) -> None:
-        """Start a new episode (call after ``env.reset``); the same seed gives the same actions."""
+        """Start a new episode (call after ``env.reset``); the same seed gives the same actions.
+
+        Args:
+            seed: None (fresh entropy) or an integer seed of the policy's random numbers.
+        """
 
     @abstractmethod
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Omnidrive commands for exactly the agents present in ``observations``."""
+        """Omnidrive commands for exactly the agents present in ``observations``.
+
+        Args:
+            observations: agent name -> its observation (the env's observation layout).
+
+        Returns:
+            Agent name -> its (3,) command ``[vx, vy, omega]`` (body frame, m/s, rad/s).
+        """
 
 
 @dataclass
@@ -101,7 +112,15 @@ class ObservationBatch:
                                                     dtype=int), agents)
 
     def take(self, which: np.ndarray) -> ObservationBatch:
-        """The batch of some of these robots (``which``: a boolean mask or positions)."""
+        """The batch of some of these robots.
+
+        Args:
+            which: a boolean mask over the batch's robots, or their positions in the batch.
+
+        Returns:
+            A new ObservationBatch of those robots, in the order ``which`` gives (batch
+                order for a mask).
+        """
         positions = np.arange(self.index.size)[np.asarray(which)]
         agents = [self.agents[k] for k in positions] if self.agents else []
         return ObservationBatch(agents=agents, **{
@@ -230,6 +249,16 @@ class SwarmPolicy(Policy):
     """
 
     def __init__(self, env: Any, motion: MotionConfig) -> None:
+        """The shared state of the robots of ``env``, every arena unseeded until :meth:`reset`.
+
+        Args:
+            env: a :class:`SwarmSpec`, or anything :meth:`SwarmSpec.of` takes (an env, an
+                env-like view or a batched env).
+            motion: the limits, heading control and avoidance options.
+
+        Raises:
+            ValueError: if ``motion.heading_mode`` is not one of ``HEADING_MODES``.
+        """
         if motion.heading_mode not in HEADING_MODES:
             raise ValueError(f"heading_mode must be one of {HEADING_MODES}, "
                              f"got {motion.heading_mode!r}")
@@ -288,11 +317,25 @@ class SwarmPolicy(Policy):
         return self.rngs[0]
 
     def row_time(self, rows: np.ndarray) -> np.ndarray:
-        """(len(rows),) the episode time, s, of the arena of each of robots ``rows``."""
+        """(len(rows),) the episode time, s, of the arena of each of robots ``rows``.
+
+        Args:
+            rows: (n,) int rows of the state arrays.
+
+        Returns:
+            (n,) float times, s.
+        """
         return self.arena_time[self.arena_of[rows]]
 
     def rows_of(self, arenas: np.ndarray) -> np.ndarray:
-        """The rows of the robots of ``arenas`` (arena indices), arena by arena."""
+        """The rows of the robots of ``arenas`` (arena indices), arena by arena.
+
+        Args:
+            arenas: (k,) int arena indices.
+
+        Returns:
+            (k N,) int rows of the state arrays.
+        """
         N = self.robots_per_arena
         return (np.asarray(arenas, dtype=int)[:, None] * N + np.arange(N)).ravel()
 
@@ -302,6 +345,14 @@ class SwarmPolicy(Policy):
         ``sample(generator, N)`` draws an arena's numbers for all its N robots (present or
         not, so that each robot's numbers are its own); every arena with a robot in ``rows``
         draws from its own generator, so that an arena's numbers do not depend on the others.
+
+        Args:
+            rows: (n,) int rows of the state arrays.
+            sample: ``sample(generator, N)`` -> an array whose ``axis`` has length N.
+            axis: the robot axis of what ``sample`` draws.
+
+        Returns:
+            What ``sample`` draws, taken at the n robots along ``axis``.
         """
         rows = np.asarray(rows, dtype=int)
         N = self.robots_per_arena
@@ -340,6 +391,15 @@ class SwarmPolicy(Policy):
         numbers do not depend on how many run beside it; or one seed per restarted arena, in
         arena order (an evaluation's episode seeds). ``bounds`` ((k, 4) or one (4,)) gives the
         restarted arenas' walls (xmin, xmax, ymin, ymax) when their layout changed.
+
+        Args:
+            seed: None, an int, or one seed (int or None) per restarted arena.
+            arenas: None (all), arena indices or an (A,) bool mask.
+            bounds: (k, 4) or (4,) walls of the k restarted arenas, m; None keeps theirs.
+
+        Raises:
+            ValueError: for bad ``arenas``, or a seed sequence whose length is not the
+                number of restarted arenas.
         """
         which = self._arenas(arenas)
         if seed is None or isinstance(seed, (int, np.integer)):
@@ -374,6 +434,9 @@ class SwarmPolicy(Policy):
         A search layer's own state (e.g. a WaypointPolicy's waypoints) is not
         touched, nor the clocks: this serves :class:`~.sb3.ShieldedPolicy`, whose
         search layer is a learned model.
+
+        Args:
+            rows: int rows of the state arrays.
         """
         rows = np.asarray(rows, dtype=int)
         self.last_desired[rows] = 0.0
@@ -384,15 +447,36 @@ class SwarmPolicy(Policy):
 
     def reset_search(self, rows: np.ndarray) -> None:
         """Reset the search layer's own state of robots ``rows`` (override; the generators of
-        their arenas are fresh)."""
+        their arenas are fresh).
+
+        Args:
+            rows: int rows of the state arrays (all the robots of the restarted arenas).
+        """
 
     @abstractmethod
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
-        """(N, 2) desired arena-frame velocity, m/s, of the robots in ``batch``."""
+        """(N, 2) desired arena-frame velocity, m/s, of the robots in ``batch``.
+
+        Args:
+            batch: the observations of the N robots that act now.
+
+        Returns:
+            (N, 2) float velocities, m/s, arena frame (capped and made safe afterwards).
+        """
 
     # ---------------------------------------------------------------- step
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Omnidrive commands of the agents in ``observations`` (a policy of one arena)."""
+        """Omnidrive commands of the agents in ``observations`` (a policy of one arena).
+
+        Args:
+            observations: agent name -> its observation.
+
+        Returns:
+            Agent name -> its float32 (3,) command ``[vx, vy, omega]`` (m/s, rad/s).
+
+        Raises:
+            ValueError: if the policy drives more than one arena (use :meth:`act_array`).
+        """
         if self.n_arenas != 1:
             raise ValueError(f"this policy drives {self.n_arenas} arenas: call act_array")
         if not self._was_reset:
@@ -413,6 +497,16 @@ class SwarmPolicy(Policy):
         Only robots ``active`` ((A, N) bool, e.g. the batched env's ``live``) act; the
         others get zeros and their state stands still. Default: the robots whose
         observation is not all zero (the batched env zeroes those that dropped out).
+
+        Args:
+            observations: (A, N, obs_size) observations.
+            active: (A, N) bool, the robots that act; None for the default above.
+
+        Returns:
+            (A, N, 3) float32 commands ``[vx, vy, omega]`` (m/s, rad/s).
+
+        Raises:
+            ValueError: if ``observations`` is not (A, N, obs_size).
         """
         A, N = self.n_arenas, self.robots_per_arena
         obs = np.asarray(observations)
@@ -439,7 +533,17 @@ class SwarmPolicy(Policy):
         self.arena_time = self.arena_steps * self.control_dt
 
     def commands(self, batch: ObservationBatch) -> np.ndarray:
-        """(N, 3) omnidrive commands of the robots in ``batch`` (not empty), float64."""
+        """(N, 3) omnidrive commands of the robots in ``batch`` (not empty), float64.
+
+        The search layer's velocity, capped, made safe by the avoidance, turned into the
+        body frame with the heading control's omega, and clipped to the action space.
+
+        Args:
+            batch: the observations of the N robots that act now.
+
+        Returns:
+            (N, 3) commands ``[vx, vy, omega]``, body frame, m/s and rad/s.
+        """
         idx = batch.index
         now = self.row_time(idx)
         fresh = ~self.started[idx]
@@ -494,6 +598,19 @@ class WaypointPolicy(SwarmPolicy):
 
     def __init__(self, env: Any, motion: MotionConfig, period: float,
                  tracking_gain: float, anchor: str = "robot") -> None:
+        """The waypoint layer of the robots of ``env``.
+
+        Args:
+            env: a :class:`SwarmSpec` or anything :meth:`SwarmSpec.of` takes.
+            motion: the limits, heading control and avoidance options.
+            period: the iteration period, s, a positive multiple of ``control_dt``.
+            tracking_gain: the gain of :func:`~.position_control.track_segment`, 1/s.
+            anchor: "robot" or "particle" (see the class docstring).
+
+        Raises:
+            ValueError: for a ``period`` that is not a multiple of ``control_dt``, or an
+                unknown ``anchor``.
+        """
         super().__init__(env, motion)
         steps = int(round(period / self.control_dt))
         if steps < 1 or abs(steps * self.control_dt - period) > 1e-6:
@@ -532,6 +649,11 @@ class WaypointPolicy(SwarmPolicy):
         self.iterations[:] = value
 
     def reset_search(self, rows: np.ndarray) -> None:
+        """Clear the segments, waypoints, iteration counts and stagnation clocks of ``rows``.
+
+        Args:
+            rows: int rows of the state arrays (all the robots of the restarted arenas).
+        """
         self.segment_start[rows] = 0.0
         self.segment_velocity[rows] = 0.0
         self.waypoint[rows] = 0.0
@@ -549,6 +671,14 @@ class WaypointPolicy(SwarmPolicy):
         An improvement counts when the best fell by more than ``tolerance`` (a share of
         its magnitude) since the last one that counted, so that robots jostling at a
         local optimum, each bettering the best by millimetres, do not hold it off.
+
+        Args:
+            batch: the observations of the robots that act now.
+            after: the time without improvement, s.
+            tolerance: the relative fall of the best that counts as an improvement.
+
+        Returns:
+            (N,) bool, one per robot of ``batch``.
         """
         idx = batch.index
         now = self.row_time(idx)
@@ -560,13 +690,24 @@ class WaypointPolicy(SwarmPolicy):
         return now - self.improved_at[idx] > after
 
     def reset_iterations(self, rows: np.ndarray) -> None:
-        """Reset the iteration state of the search algorithm of robots ``rows`` (override)."""
+        """Reset the iteration state of the search algorithm of robots ``rows`` (override).
+
+        Args:
+            rows: int rows of the state arrays.
+        """
 
     @abstractmethod
     def iterate(self, batch: ObservationBatch, x: np.ndarray) -> np.ndarray:
         """One search iteration from particle positions ``x`` (N, 2): the next waypoints.
 
         ``batch`` holds the robots of the arenas that iterate now (all their present robots).
+
+        Args:
+            batch: the observations of the N robots that iterate.
+            x: (N, 2) particle positions ``x^s``, m, arena frame.
+
+        Returns:
+            (N, 2) the next waypoints ``x^{s+1}``, m.
         """
 
     def reference_positions(self) -> np.ndarray:
@@ -577,6 +718,14 @@ class WaypointPolicy(SwarmPolicy):
         return self.segment_start + self.segment_velocity * fraction[:, None] * self.period
 
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
+        """Track the current segment; arenas due for an iteration first call :meth:`iterate`.
+
+        Args:
+            batch: the observations of the N robots that act now.
+
+        Returns:
+            (N, 2) desired arena-frame velocities, m/s.
+        """
         idx = batch.index
         arena = self.arena_of[idx]
         phase = self.arena_steps[arena] % self.steps_per_iteration

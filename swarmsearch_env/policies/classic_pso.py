@@ -33,6 +33,20 @@ def classic_pso_update(x: np.ndarray, v: np.ndarray, x_self: np.ndarray, x_swarm
 
     ``v`` is the "velocity" Delta x^s (a displacement per iteration); ``r1, r2``
     are (N, 2) or (N, 1) uniform random factors (eq. 19).
+
+    Args:
+        x: (N, 2) particle positions x^s, m.
+        v: (N, 2) displacements Delta x^s, m per iteration.
+        x_self: (N, 2) each particle's own best position (``self_best``), m.
+        x_swarm: (N, 2) the swarm best position (``swarm_best``) each particle knows, m.
+        omega: the inertia weight.
+        c1: the weight of the pull to ``self_best``.
+        c2: the weight of the pull to ``swarm_best``.
+        r1: (N, 2) or (N, 1) uniform random factors of the ``self_best`` term.
+        r2: (N, 2) or (N, 1) uniform random factors of the ``swarm_best`` term.
+
+    Returns:
+        ``(x_next, v_next)``: (N, 2) positions x^{s+1} and displacements Delta x^{s+1}, m.
     """
     v_next = omega * v + c1 * r1 * (x_self - x) + c2 * r2 * (x_swarm - x)  # eq. 16
     x_next = x + v_next  # eq. 17
@@ -68,17 +82,43 @@ class ClassicPSOPolicy(WaypointPolicy):
     name = "classic-pso"
 
     def __init__(self, env: Any, config: ClassicPSOConfig = ClassicPSOConfig()) -> None:
+        """The classic PSO policy of the robots of ``env``.
+
+        Args:
+            env: a :class:`~.base.SwarmSpec` or anything :meth:`~.base.SwarmSpec.of` takes.
+            config: the PSO, limits and avoidance parameters.
+
+        Raises:
+            ValueError: for a ``config.dt`` that is not a multiple of the control period,
+                or a bad ``anchor`` or ``heading_mode``.
+        """
         super().__init__(env, config, config.dt, config.tracking_gain, config.anchor)
         self.config = config
         self.displacement = np.zeros((self.n, 2))  # Delta x^s, m per iteration
 
     def reset_iterations(self, rows: np.ndarray) -> None:
+        """Draw the initial displacements of ``rows``: random directions, lengths uniform up
+        to ``initial_step``.
+
+        Args:
+            rows: int rows of the state arrays.
+        """
         step = self.config.initial_step * self.draw(rows, lambda g, n: g.random(n))
         angle = self.draw(rows, lambda g, n: g.uniform(-np.pi, np.pi, n))
         self.displacement[rows] = step[:, None] * np.column_stack([np.cos(angle),
                                                                    np.sin(angle)])
 
     def iterate(self, batch: ObservationBatch, x: np.ndarray) -> np.ndarray:
+        """One classic PSO iteration (eqs. 16-17), with the leader's and the stagnating
+        particles' random steps.
+
+        Args:
+            batch: the observations of the N robots that iterate.
+            x: (N, 2) particle positions x^s, m.
+
+        Returns:
+            (N, 2) the next waypoints x^s + Delta x^{s+1}, m.
+        """
         idx, cfg = batch.index, self.config
         width = 2 if cfg.random_per_dimension else 1
         r = self.draw(idx, lambda g, n: g.random((2, n, width)), axis=1)

@@ -64,6 +64,17 @@ def force_factors_from_classic(omega: float, c1: float, c2: float, mass: np.ndar
     iteration (h = dt here). Matching eq. 29 to eqs. 16-17 in those terms gives
     ``dt M^-1 h1 = c1 / dt``, ``dt M^-1 h2 = c2 / dt`` (dt in seconds) and
     ``I - dt M^-1 h3 = omega``; at ``dt = 1 s`` this is eq. 30 as printed.
+
+    Args:
+        omega: classic PSO's inertia weight.
+        c1: classic PSO's weight of the pull to ``self_best``.
+        c2: classic PSO's weight of the pull to ``swarm_best``.
+        mass: (N,) or scalar robot masses, kg.
+        dt: the iteration period, s.
+
+    Returns:
+        ``(h1, h2, h3)``: the ``force_factor`` arrays, N/m, N/m and N s/m, each shaped as
+        ``mass``.
     """
     m = np.asarray(mass, dtype=float)
     return m * c1 / dt**2, m * c2 / dt**2, m * (1.0 - omega) / dt
@@ -79,6 +90,21 @@ def mechanical_pso_forces(x: np.ndarray, xdot: np.ndarray, x_self_best: np.ndarr
     ``h1, h2, h3`` are scalars or (N,) per robot; ``r1, r2`` (and ``r3``, 1 by
     default: no random effect in the inertia) are (N, 2) (a random factor per
     dimension) or (N, 1) (one per robot, eq. 19 literally).
+
+    Args:
+        x: (N, 2) positions x^s, m.
+        xdot: (N, 2) the velocities the inertia force acts on, m/s.
+        x_self_best: (N, 2) each robot's ``self_best`` position, m.
+        x_swarm_best: (N, 2) the ``swarm_best`` position each robot knows, m.
+        h1: ``force_factor`` of the ``self_best`` spring, N/m.
+        h2: ``force_factor`` of the ``swarm_best`` spring, N/m.
+        h3: ``force_factor`` of the damper, N s/m.
+        r1: random factors of ``h1``.
+        r2: random factors of ``h2``.
+        r3: random factors of ``h3``.
+
+    Returns:
+        ``(f1, f2, f3)``: (N, 2) forces, N.
     """
     h1 = np.reshape(np.asarray(h1, dtype=float), (-1, 1))
     h2 = np.reshape(np.asarray(h2, dtype=float), (-1, 1))
@@ -117,6 +143,31 @@ def mechanical_pso_update(
     random factor of the inertia force (eq. 28); ``damped_velocity`` (N, 2) is the velocity
     that force acts on (the robot's measured one; default ``xdot``, the particle's). Without
     them this is eq. 29 exactly.
+
+    Args:
+        x: (N, 2) positions x^s, m.
+        xdot: (N, 2) velocities xdot^s, m/s.
+        x_self_best: (N, 2) each robot's ``self_best`` position, m.
+        x_swarm_best: (N, 2) the ``swarm_best`` position each robot knows, m.
+        mass: scalar or (N,) masses, kg.
+        h1: ``force_factor`` of the ``self_best`` spring, N/m (scalar or (N,)).
+        h2: ``force_factor`` of the ``swarm_best`` spring, N/m (scalar or (N,)).
+        h3: ``force_factor`` of the damper, N s/m (scalar or (N,)).
+        dt: the iteration period, s.
+        r1: (N, 2) or (N, 1) uniform random factors of ``h1``.
+        r2: (N, 2) or (N, 1) uniform random factors of ``h2``.
+        integrator: "euler" (eq. 29 as printed) or "semi-implicit" (as eq. 17).
+        max_accel: cap on the norm of the acceleration, m/s^2, or None.
+        max_speed: cap on the norm of the new velocity, m/s, or None.
+        extra_force: (N, 2) force added to F, N, or None.
+        r3: random factor of ``h3`` (scalar, (N, 2) or (N, 1)).
+        damped_velocity: (N, 2) velocity the damper acts on, m/s; None: ``xdot``.
+
+    Returns:
+        ``(x_next, xdot_next)``: (N, 2) positions x^{s+1}, m, and velocities xdot^{s+1}, m/s.
+
+    Raises:
+        ValueError: if ``integrator`` is not one of ``INTEGRATORS``.
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
@@ -237,6 +288,19 @@ class MechanicalPSOPolicy(WaypointPolicy):
     name = "mechanical-pso"
 
     def __init__(self, env: Any, config: MechanicalPSOConfig = MechanicalPSOConfig()) -> None:
+        """The mechanical PSO policy of the robots of ``env``; the force factors h1, h2, h3
+        are the config's, or eq. 30's from the classic ``omega, c1, c2``.
+
+        Args:
+            env: a :class:`~.base.SwarmSpec` or anything :meth:`~.base.SwarmSpec.of` takes.
+            config: the PSO, stagnation, limits and avoidance parameters.
+
+        Raises:
+            ValueError: for a config option outside its choices or range (``integrator``,
+                ``velocity_source``, ``fitness_sampling``, ``stagnation_*``,
+                ``inertia_random``), ``max_accel`` None, or a ``dt`` that is not a multiple
+                of the control period.
+        """
         if config.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {config.integrator!r}")
         if config.velocity_source not in VELOCITY_SOURCES:
@@ -287,6 +351,12 @@ class MechanicalPSOPolicy(WaypointPolicy):
         self.wall_point = np.zeros((self.n, 2))
 
     def reset_iterations(self, rows: np.ndarray) -> None:
+        """Clear the legs, follows and sampled bests of ``rows`` and draw their initial PSO
+        velocities (random directions, speeds uniform up to ``initial_speed``).
+
+        Args:
+            rows: int rows of the state arrays.
+        """
         self.leg_direction[rows] = 0.0
         self.leg_left[rows] = 0.0
         self.walking[rows] = False
@@ -308,6 +378,13 @@ class MechanicalPSOPolicy(WaypointPolicy):
         Each present robot reports its fitness where it stands; the evaluation centre keeps
         each robot's best report and tells every robot the best of all in its arena (a robot
         that has dropped out reports no more, its last best is kept, as in the env's centre).
+
+        Args:
+            batch: the observations of the N robots that iterate (their fitness and position
+                are the samples).
+
+        Returns:
+            ``(self_best, swarm_best)``: (N, 2) positions, m, arena frame.
         """
         idx = batch.index
         better = batch.fitness < self.sampled_best_value[idx]
@@ -320,6 +397,16 @@ class MechanicalPSOPolicy(WaypointPolicy):
         return self.sampled_best[idx], self.sampled_best[best_row]
 
     def iterate(self, batch: ObservationBatch, x: np.ndarray) -> np.ndarray:
+        """One mechanical PSO iteration (eq. 29, capped), with the leader's exploration and
+        the stagnating robots' legs or random force.
+
+        Args:
+            batch: the observations of the N robots that iterate.
+            x: (N, 2) particle positions x^s, m.
+
+        Returns:
+            (N, 2) the next waypoints x^{s+1}, m.
+        """
         idx, cfg = batch.index, self.config
         width = 2 if cfg.random_per_dimension else 1
         # random factors for every robot (present or not), so a robot's draw is its own
@@ -372,7 +459,12 @@ class MechanicalPSOPolicy(WaypointPolicy):
 
     def leg_walk(self, batch: ObservationBatch, stuck: np.ndarray) -> None:
         """Put the stagnating robots ``stuck`` (n,) each on a straight leg (a new one where
-        due), as the random walk's legs with mean ``stagnation_leg``, at most 3 m."""
+        due), as the random walk's legs with mean ``stagnation_leg``, at most 3 m.
+
+        Args:
+            batch: the observations of the n robots that iterate.
+            stuck: (n,) bool, the stagnating ones (the others' legs are dropped).
+        """
         idx, cfg = batch.index, self.config
         draws = self.draw(idx, lambda g, n: g.random((2, n)), axis=1)  # each robot its own
         blocked = self.avoidance.blocked[idx]
@@ -386,6 +478,15 @@ class MechanicalPSOPolicy(WaypointPolicy):
         self.walking[idx] = stuck
 
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
+        """The tracked trajectory's velocity; with ``stagnation_walk="wall"``, walkers near a
+        box follow its boundary (:meth:`follow_walls`).
+
+        Args:
+            batch: the observations of the N robots that act now.
+
+        Returns:
+            (N, 2) desired arena-frame velocities, m/s.
+        """
         v = super().desired_velocity(batch)
         if self.config.stagnation_walk != "wall" or self.config.stagnation_time is None:
             return v
@@ -399,6 +500,13 @@ class MechanicalPSOPolicy(WaypointPolicy):
         ``stagnation_follow`` s, on a random side, at the speed cap: along the tangent, steered
         to hold ``WALL_GAP``; where the boundary drops out of view (a convex corner passed) it
         turns toward where it last was. Then a straight leg, for at least ``WALL_REST`` s.
+
+        Args:
+            batch: the observations of the n robots that act now.
+            v: (n, 2) their velocities before the wall following, m/s.
+
+        Returns:
+            (n, 2) arena-frame velocities, m/s.
         """
         idx, cfg = batch.index, self.config
         now = self.row_time(idx)
@@ -457,5 +565,13 @@ class MechanicalPSOPolicy(WaypointPolicy):
 
     def tangent(self, wall: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """(n, 2) the boundary's tangent on each follower's side (+1: the boundary on its
-        right) from the unit vectors ``wall`` toward it."""
+        right) from the unit vectors ``wall`` toward it.
+
+        Args:
+            wall: (n, 2) unit vectors from the robots toward the boundary.
+            idx: (n,) int rows of the robots.
+
+        Returns:
+            (n, 2) tangents (zero for robots not following).
+        """
         return self.follow_side[idx, None] * np.column_stack([-wall[:, 1], wall[:, 0]])

@@ -37,6 +37,16 @@ class RandomWalkPolicy(SwarmPolicy):
     name = "random-walk"
 
     def __init__(self, env: Any, config: RandomWalkConfig = RandomWalkConfig()) -> None:
+        """The random walk of the robots of ``env``.
+
+        Args:
+            env: a :class:`~.base.SwarmSpec` or anything :meth:`~.base.SwarmSpec.of` takes.
+            config: the leg, limits and avoidance parameters.
+
+        Raises:
+            ValueError: for ``legs`` not in ``LEG_DISTRIBUTIONS``, ``levy_mu`` <= 1, or a bad
+                ``heading_mode``.
+        """
         if config.legs not in LEG_DISTRIBUTIONS:
             raise ValueError(f"legs must be one of {LEG_DISTRIBUTIONS}, got {config.legs!r}")
         if not config.levy_mu > 1.0:
@@ -48,6 +58,11 @@ class RandomWalkPolicy(SwarmPolicy):
         self.blocked_time = np.zeros(self.n)
 
     def reset_search(self, rows: np.ndarray) -> None:
+        """Drop the current legs of ``rows`` (a new one starts at their next step).
+
+        Args:
+            rows: int rows of the state arrays.
+        """
         self.direction[rows] = 0.0
         self.remaining[rows] = 0.0
         self.blocked_time[rows] = 0.0
@@ -60,6 +75,15 @@ class RandomWalkPolicy(SwarmPolicy):
         return exponential_legs(u, cfg.mean_leg, cfg.max_leg)
 
     def desired_velocity(self, batch: ObservationBatch) -> np.ndarray:
+        """The current leg at the speed cap; a new leg when it is used up or blocked for
+        ``turn_after`` s.
+
+        Args:
+            batch: the observations of the N robots that act now.
+
+        Returns:
+            (N, 2) arena-frame velocities, m/s, of length ``max_speed``.
+        """
         idx, cfg = batch.index, self.config
         draws = self.draw(idx, lambda g, n: g.random((2, n)), axis=1)  # each robot its own
         blocked = self.avoidance.blocked[idx]
@@ -81,4 +105,13 @@ class LevyWalkPolicy(RandomWalkPolicy):
     def __init__(self, env: Any, config: RandomWalkConfig = RandomWalkConfig(legs="levy")) -> (
         None
     ):
+        """The Levy walk of the robots of ``env``.
+
+        Args:
+            env: a :class:`~.base.SwarmSpec` or anything :meth:`~.base.SwarmSpec.of` takes.
+            config: the leg, limits and avoidance parameters (``legs="levy"`` by default).
+
+        Raises:
+            ValueError: as :class:`RandomWalkPolicy`.
+        """
         super().__init__(env, config)
