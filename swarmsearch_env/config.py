@@ -191,7 +191,18 @@ class EnvConfig:
         return dataclasses.replace(config, **options) if options else config
 
     def replace(self, **options: Any) -> EnvConfig:
-        """A copy with some fields replaced (checked again)."""
+        """A copy with some fields replaced (checked again).
+
+        Args:
+            **options: field names and their new values.
+
+        Returns:
+            The new EnvConfig (this one if no options are given).
+
+        Raises:
+            TypeError: for an unknown option, naming it.
+            ValueError: for a bad value, naming the field.
+        """
         return EnvConfig.build(self, **options)
 
     def as_dict(self) -> dict[str, Any]:

@@ -74,7 +74,16 @@ def _present(f: ObsField, beams: int) -> bool:
 
 
 def observation_layout(k_neighbours: int = 4, laser_beams: int = 0) -> dict[str, slice]:
-    """Names of the slices of one robot's observation vector (``laser`` only with beams)."""
+    """Names of the slices of one robot's observation vector (``laser`` only with beams).
+
+    Args:
+        k_neighbours: k, the neighbours in the observation.
+        laser_beams: B, the laser ranges appended (0: no laser).
+
+    Returns:
+        Field name -> its slice, in the order of :data:`OBSERVATION_FIELDS` (the table
+        of the env's module docstring).
+    """
     k, beams = int(k_neighbours), int(laser_beams)
     layout, start = {}, 0
     for f in OBSERVATION_FIELDS:

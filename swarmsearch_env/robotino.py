@@ -176,7 +176,19 @@ PRESETS: dict[str, RobotinoParams] = {
 def make_params(preset: str = "robotino2", overrides: Mapping[str, float] | None = None) -> (
     RobotinoParams
 ):
-    """A preset with some fields replaced; unknown preset or field names raise ValueError."""
+    """A preset with some fields replaced; unknown preset or field names raise ValueError.
+
+    Args:
+        preset: a key of :data:`PRESETS` ("robotino2", "robotino2-identified", "robotino3").
+        overrides: RobotinoParams field -> value (SI units, as the fields; a sequence for
+            ``wheel_angles_deg``), or None.
+
+    Returns:
+        The RobotinoParams (checked when built).
+
+    Raises:
+        ValueError: for an unknown preset or field, or a bad value.
+    """
     if preset not in PRESETS:
         raise ValueError(f"unknown robot preset {preset!r}; known: {sorted(PRESETS)}")
     overrides = dict(overrides or {})

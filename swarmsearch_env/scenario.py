@@ -288,6 +288,19 @@ class Scenario:
         Poses are seeded random (numpy Generator): each disc lies inside the arena, clear of
         obstacles and of the other robots, and at least min_target_distance (m) from the
         target. The result is validated (a fault naming a robot beyond n is an error).
+
+        Args:
+            n: the number of robots, >= 1.
+            seed: the seed of the poses.
+            min_target_distance: the least distance of a robot centre from the target, m.
+            preset: the robots' preset (a key of the robot presets, e.g. "robotino2").
+
+        Returns:
+            The new Scenario.
+
+        Raises:
+            ScenarioError: for a bad ``n``, robots that cannot be placed, or a result that
+                does not validate.
         """
         source = f"{self.name}.with_robots({n}, seed={seed})"
         robots = _random_robots(self, n, seed, min_target_distance, preset, source)
@@ -651,6 +664,13 @@ def validate(s: Scenario, source: str = "<scenario>") -> None:
     that some robot can reach the target (see :func:`reachable_robots`; a UserWarning
     names the robots that cannot, if others can). A robot that starts within
     target_radius of the target gets a UserWarning (it finds the target in the first step).
+
+    Args:
+        s: the scenario.
+        source: the label of the messages (e.g. the file it came from).
+
+    Raises:
+        ScenarioError: naming the field path and value of the first problem found.
     """
     _validate(s, source)
 
@@ -795,6 +815,15 @@ def reachable_robots(s: Scenario) -> np.ndarray:
     the free cells around its start connect (4-neighbours) to a free cell within
     target_radius of the target. Gaps narrower than the robot's diameter block it; gaps
     within ~1.5 cm (the grid) of the diameter may be judged either way.
+
+    Args:
+        s: the scenario (its arena, obstacles and field must be valid).
+
+    Returns:
+        (N,) bool, in the order of ``s.robots``.
+
+    Raises:
+        ScenarioError: if the scenario's arena, obstacles or field are not valid.
     """
     polys = _check_world(s, "<scenario>")
     return _reachable(s, polys)[0]
@@ -1417,7 +1446,14 @@ def _obstacle_to_dict(ob: Obstacle) -> dict[str, Any]:
 
 
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:
-    """Plain, YAML-safe data that scenario_from_dict turns back into an equal Scenario."""
+    """Plain, YAML-safe data that scenario_from_dict turns back into an equal Scenario.
+
+    Args:
+        s: the scenario.
+
+    Returns:
+        A dict of plain Python values (str, float, int, list, dict, None).
+    """
     return {
         "name": s.name,
         "description": s.description,
@@ -1549,7 +1585,18 @@ def load_robot_params(path: str | os.PathLike[str], preset: str = "robotino2") -
     """Robot parameter overrides from a YAML file, in the format of a scenario robot's
     ``params`` (a mapping of RobotinoParams fields to numbers, or lists for
     ``wheel_angles_deg``), as ``swarmsearch calibrate`` writes them. An unknown field or a
-    bad value is a ScenarioError naming the file and the field."""
+    bad value is a ScenarioError naming the file and the field.
+
+    Args:
+        path: the YAML file.
+        preset: the preset the overrides apply to (checked against it).
+
+    Returns:
+        The overrides, RobotinoParams field name -> value (an empty dict for an empty file).
+
+    Raises:
+        ScenarioError: for bad YAML, an unknown field or a bad value.
+    """
     source = str(path)
     data = load_yaml(Path(path).read_text(encoding="utf-8"), source, ScenarioError)
     params = _Reader(source).params({} if data is None else data, "")

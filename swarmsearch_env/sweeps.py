@@ -163,13 +163,31 @@ class SweepSpec:
 
 
 def task_env_config(params: Mapping[str, Any]) -> EnvConfig:
-    """The EnvConfig of one episode's parameters (its ``max_time`` and ``env_options``)."""
+    """The EnvConfig of one episode's parameters (its ``max_time`` and ``env_options``).
+
+    Args:
+        params: a task's ``params`` (at least ``max_time``, s or None, and ``env_options``;
+            the options that are not EnvConfig fields are left out).
+
+    Returns:
+        The checked :class:`~swarmsearch_env.config.EnvConfig`.
+
+    Raises:
+        ValueError: for a bad option value (naming the field).
+    """
     fields, _ = split_options(params["env_options"])
     return EnvConfig.build(max_time=params["max_time"], **fields)
 
 
 def task_key(params: Mapping[str, Any]) -> str:
-    """The row key: a hash of an episode's parameters and seed (not of the sweep name)."""
+    """The row key: a hash of an episode's parameters and seed (not of the sweep name).
+
+    Args:
+        params: a task's ``params`` (JSON-able; others are hashed by their ``str``).
+
+    Returns:
+        20 hex digits of the SHA-1 of the parameters' sorted JSON.
+    """
     text = json.dumps(params, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:20]
 
@@ -352,7 +370,18 @@ def _beside(spec_path: Path, scenario: Any) -> Any:
 
 
 def check_spec(spec: SweepSpec, source: str = "<spec>") -> None:
-    """Everything that can fail before an episode runs: scenarios, faults, policies, options."""
+    """Everything that can fail before an episode runs: scenarios, faults, policies, options.
+
+    Each cell is probed with its first seed.
+
+    Args:
+        spec: the sweep spec.
+        source: the label of the messages (e.g. the spec's file).
+
+    Raises:
+        SweepSpecError: for an empty grid, an env option not allowed, a cell whose scenario,
+            faults or ``max_time`` fail, or a policy (or its parameters) that does not load.
+    """
     from .env import SwarmSearchEnv
     from .scenario import check_fault_specs
 
@@ -420,6 +449,18 @@ def task_scenario(params: Mapping[str, Any], scenario_yaml: str | None = None) -
 
     ``scenario_yaml`` is the text of the cell's scenario file, read by the driver, for
     a worker on a machine that does not have the file.
+
+    Args:
+        params: a task's ``params`` (scenario, n_robots, layout, seed, the fault fields).
+        scenario_yaml: the scenario file's text, or None to look the scenario up by name or
+            path.
+
+    Returns:
+        The validated Scenario of the episode.
+
+    Raises:
+        ScenarioError: for an unknown scenario, or one whose robots or faults are not
+            valid.
     """
     if scenario_yaml is None:
         base = get_scenario(params["scenario"])
@@ -471,6 +512,14 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """Run one episode of a sweep and return its row (an error row if it raises).
 
     Top level and argument-only, so that spawned processes and Ray workers can run it.
+
+    Args:
+        task: one task of :meth:`SweepSpec.tasks` (``key``, ``sweep``, ``params``; and
+            ``scenario_yaml`` where the driver shipped the scenario file's text).
+
+    Returns:
+        The row: the flattened parameters and metrics, ``status``, ``error`` and
+        ``wall_time`` (s).
     """
     from .env import parallel_env
     from .experiments import run_episode
@@ -501,6 +550,12 @@ def run_job(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     :func:`run_task` seeds it, and its row is that of :func:`run_task` to the rounding of
     its arena's place in the shared pymunk Space (bit for bit for the job's first episode).
     A job that raises runs its episodes again one by one, so that errors get their rows.
+
+    Args:
+        tasks: the tasks of one job (episodes of one cell, as :func:`make_jobs` groups them).
+
+    Returns:
+        One row per task, in the order of ``tasks``.
     """
     from .experiments import run_batched_episodes
 
@@ -535,7 +590,15 @@ def _batchable(params: Mapping[str, Any]) -> bool:
 
 def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[str, Any]]]:
     """The tasks grouped into jobs of up to ``arenas`` episodes of one cell (same parameters
-    but the seed), in the order of their first task; ``arenas`` 1: one job per task."""
+    but the seed), in the order of their first task; ``arenas`` 1: one job per task.
+
+    Args:
+        tasks: the tasks to run (of :meth:`SweepSpec.tasks`).
+        arenas: the most episodes in one job.
+
+    Returns:
+        The jobs, each a list of tasks.
+    """
     if arenas <= 1:
         return [[t] for t in tasks]
     cells: dict[str, list[dict[str, Any]]] = {}
@@ -591,7 +654,15 @@ def make_task_policy(name: str, env: Any, params: Mapping[str, Any]) -> Any:
 
 
 def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Flat JSON-safe copy: dicts to dotted keys, lists to JSON text, inf/NaN to None."""
+    """Flat JSON-safe copy: dicts to dotted keys, lists to JSON text, inf/NaN to None.
+
+    Args:
+        data: a mapping, nested or not.
+        prefix: put before every key (``"a."`` for the items of ``a``).
+
+    Returns:
+        A flat dict of JSON-safe values (numpy values made plain, others by their ``str``).
+    """
     out: dict[str, Any] = {}
     for key, value in data.items():
         name = f"{prefix}{key}"
@@ -625,6 +696,11 @@ class ResultsFile:
     """A JSON-lines results file: append + flush + fsync per row; repairs a killed last line."""
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
+        """The results file at ``path`` (not opened or read yet).
+
+        Args:
+            path: the JSON-lines file (need not exist).
+        """
         self.path = Path(path)
         self._file: Any = None
 
@@ -635,6 +711,15 @@ class ResultsFile:
         cut from the file (said on stderr), as is the newline a whole last row lacks
         added; a bad line before it, or a row that is not a JSON object, raises
         ValueError naming the line.
+
+        Args:
+            repair: also fix the file as above.
+
+        Returns:
+            The rows, in file order (an empty list if the file does not exist).
+
+        Raises:
+            ValueError: for a bad line that is not the last, or a row that is not an object.
         """
         if not self.path.exists():
             return []
@@ -694,6 +779,14 @@ class ResultsFile:
             raise RuntimeError(f"{self.path} is being written by another sweep") from exc
 
     def append(self, row: Mapping[str, Any]) -> None:
+        """Write one row as a JSON line, flushed and fsynced (the file must be open).
+
+        Args:
+            row: a JSON-safe mapping (finite numbers only, see :func:`flatten`).
+
+        Raises:
+            ValueError: if ``row`` holds inf or NaN.
+        """
         self._file.write(json.dumps(row, allow_nan=False, separators=(",", ":")) + "\n")
         self._file.flush()
         os.fsync(self._file.fileno())
@@ -1049,7 +1142,17 @@ _GROUP = ("scenario", "fault_kind", "n_robots", "policy", "fault_fraction")
 
 
 def summarize(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One line per cell: episodes, errors, success rate (95 % Wilson interval), search times."""
+    """One line per cell: episodes, errors, success rate (95 % Wilson interval), search times.
+
+    Args:
+        rows: results rows (of :class:`ResultsFile`); error rows count as ``errors`` only.
+
+    Returns:
+        One dict per cell (scenario, fault_kind, n_robots, policy, fault_fraction), sorted,
+        with ``episodes``, ``errors``, ``success_rate`` and its ``success_lo95`` /
+        ``success_hi95``, ``search_time_mean`` / ``_median`` (s, successful runs),
+        ``failed_mean`` and ``realised_fraction`` (None where there is nothing to count).
+    """
     cells: dict[tuple, list[Mapping[str, Any]]] = {}
     for row in rows:
         cells.setdefault(tuple(row.get(k) for k in _GROUP), []).append(row)
@@ -1122,7 +1225,14 @@ def _fmt(value: Any) -> str:
 
 
 def markdown_table(table: Sequence[Mapping[str, Any]]) -> str:
-    """The summary as a Markdown table."""
+    """The summary as a Markdown table.
+
+    Args:
+        table: the lines of :func:`summarize`.
+
+    Returns:
+        The table's Markdown text, a line per cell ("-" for None).
+    """
     columns = [*_GROUP, "episodes", "errors", "success_rate", "success_lo95", "success_hi95",
                "search_time_mean", "search_time_median", "failed_mean", "realised_fraction"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
@@ -1141,7 +1251,17 @@ def _column(group: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
 
 def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[str],
                  title: str = "sweep") -> dict[str, Path]:
-    """Plot success rate and search time against failure fraction; write the table (MD, CSV)."""
+    """Plot success rate and search time against failure fraction; write the table (MD, CSV).
+
+    Args:
+        rows: results rows.
+        out_dir: the folder to write to (made if missing).
+        title: the report's title.
+
+    Returns:
+        The files written: ``"markdown"`` (summary.md), ``"csv"`` (summary.csv) and
+        ``"plot"`` (success_vs_failures.png).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1215,7 +1335,19 @@ def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[s
 
 # ------------------------------------------------------------------------------ command line
 def main_sweep(args: Any) -> int:
-    """``swarmsearch sweep SPEC.yaml``: 0 if every episode ran, 1 if some recorded errors."""
+    """``swarmsearch sweep SPEC.yaml``: 0 if every episode ran, 1 if some recorded errors.
+
+    Args:
+        args: the parsed command line (``spec``, ``out``, ``workers``, ``backend``,
+            ``address``, ``report`` and optionally ``arenas``).
+
+    Returns:
+        The exit code: 0, 1, or 2 if the sweep could not run (Ray missing, the results
+        file locked by another sweep).
+
+    Raises:
+        ValueError: if ``--workers`` is below 1.
+    """
     spec = load_sweep_spec(args.spec)
     out = args.out or spec.out or str(Path(args.spec).with_suffix(".jsonl"))
     workers = args.workers
