@@ -239,7 +239,14 @@ class Excitation:
         """(along x, along y) m of the clear rectangle, centred on the robot's start and
         aligned with its heading, that the excitation needs: its nominal track, the
         distance travelled during a delay and a lag of 0.25 s at the largest speed, the
-        body and a margin of SAFETY_MARGIN on every side."""
+        body and a margin of SAFETY_MARGIN on every side.
+
+        Args:
+            body_radius: the robot's body radius, m.
+
+        Returns:
+            ``(along x, along y)``, m.
+        """
         track = self.nominal_track()[:, :2]
         reach = np.abs(track).max(axis=0) + 0.25 * max(self.speeds)
         return tuple(float(v) for v in 2.0 * (reach + body_radius + SAFETY_MARGIN))
@@ -369,6 +376,26 @@ def record(
     reply with a new ``seq`` is stamped halfway between the read that first saw it
     and the read before (the reply carries no time stamp of its own). Against a
     lockstep emulator the emulator is stepped once per command and read after it.
+
+    Args:
+        client: the REST client of the robot (or emulator).
+        excitation: the commands to drive.
+        lockstep: the robot is an emulator started with ``--lockstep`` (stepped, not paced).
+        stop_distance: the IR distance below which the excitation stops, m.
+        on_period: called as ``on_period(k, t)`` after command ``k``'s replies, ``t`` in s
+            since the first command; or None.
+        clock: the clock of the pacing and the time stamps, s.
+        sleep: waits the given seconds (real time only).
+
+    Returns:
+        The :class:`Recording`.
+
+    Raises:
+        CalibrationError: if the robot does not answer, starts with its bumper pressed or
+            an IR distance below ``stop_distance``, or is not a lockstep emulator when
+            ``lockstep`` is asked for.
+        CalibrationAborted: when the excitation was stopped (bumper, IR distance, a robot
+            that stops answering, odometry that does not update); nothing is recorded.
     """
     commands, heldout, labels = excitation.commands()
     period = excitation.period
@@ -503,10 +530,17 @@ def simulate(params: Sequence[RobotinoParams], recording: Recording, dt: float =
 ):
     """Replay the recording's commands on robots with ``params`` (one each, one batch).
 
-    Returns (K, M, 3) odometry speeds (body frame, from the wheel encoders, as a
-    Robotino's odometry computes them), (K, M, 3) poses in the start frame, both at
-    the recording's sample times, and (K, M) bool: a wheel slipped next to the sample
-    (its encoder speed then depends on the very moment).
+    Args:
+        params: the K parameter sets, one simulated robot each.
+        recording: the recording whose commands (and sample times) are replayed.
+        dt: the physics step, s (a lockstep recording is replayed on its own period, with
+            substeps of about ``dt``).
+
+    Returns:
+        (K, M, 3) odometry speeds (body frame, from the wheel encoders, as a
+        Robotino's odometry computes them), (K, M, 3) poses in the start frame, both at
+        the recording's sample times, and (K, M) bool: a wheel slipped next to the sample
+        (its encoder speed then depends on the very moment).
     """
     from .world import World  # pymunk is only needed here
 
@@ -870,6 +904,22 @@ def fit(
 
     ``preset`` and ``base`` (RobotinoParams overrides) give the defaults the fit
     starts from and keeps for what it cannot identify.
+
+    Args:
+        recording: what :func:`record` measured (its held-out part is not fitted).
+        preset: the robot preset of the defaults.
+        base: RobotinoParams overrides of the preset (those of the candidates are ignored),
+            or None.
+        candidates: the parameters to fit, a subset of :data:`FIT_PARAMETERS`.
+        max_relative_error: the largest 1-sigma relative uncertainty (at the nominal
+            odometry noise) of a parameter that counts as identified.
+
+    Returns:
+        The :class:`CalibrationResult`.
+
+    Raises:
+        ValueError: for a candidate not in :data:`FIT_PARAMETERS`.
+        CalibrationError: for too few samples to fit, or a robot that did not move.
     """
     unknown = sorted(set(candidates) - set(FIT_PARAMETERS))
     if unknown:
@@ -1063,7 +1113,12 @@ def _track_error(recording: Recording, simulated_poses: np.ndarray, scale: float
 
 
 def write_params(result: CalibrationResult, path: str | Path) -> None:
-    """The fitted robot ``params`` overrides as YAML, with the uncertainty in comments."""
+    """The fitted robot ``params`` overrides as YAML, with the uncertainty in comments.
+
+    Args:
+        result: the fit.
+        path: the YAML file to write (replaced atomically).
+    """
     url = result.recording.url
     lines = [
         f"# swarmsearch calibrate: {url}"
@@ -1111,7 +1166,15 @@ def report_dict(result: CalibrationResult) -> dict[str, Any]:
 
 
 def write_report(result: CalibrationResult, path: str | Path) -> None:
-    """The report as JSON, and the recording beside it (``*.record.json``) for a refit."""
+    """The report as JSON (:func:`report_dict`).
+
+    The recording is written beside it (``*.record.json``, for a refit) by
+    :func:`write_recording`, which ``swarmsearch calibrate`` calls too.
+
+    Args:
+        result: the fit.
+        path: the JSON file to write (replaced atomically).
+    """
     _write_atomic(Path(path), json.dumps(report_dict(result), indent=2) + "\n")
 
 
@@ -1124,7 +1187,12 @@ def read_recording(path: str | Path) -> Recording:
 
 
 def plot_heldout(result: CalibrationResult, path: str | Path) -> None:
-    """Measured against simulated (fitted and default parameters) held-out responses."""
+    """Measured against simulated (fitted and default parameters) held-out responses.
+
+    Args:
+        result: the fit.
+        path: the image file to write (a PNG; replaced atomically).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
