@@ -87,6 +87,7 @@ import numpy as np
 from numba import njit
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
+from .avoidance_points import obstacle_points_kernel, scan_kernel
 
 # An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0):
 # the 75th percentile of its excess over V0 is sigma * Phi^-1(3/4) (the median would be 0).
@@ -593,129 +594,6 @@ class ObstacleAvoidance:
         believed = candidate & ((sigma <= 0) | (ir < trust) | (run >= cfg.confirm_steps))
         return candidate, believed
 
-    def _face_ends(self, idx: np.ndarray, position: np.ndarray, hits: np.ndarray,
-                   measured: np.ndarray, angles: np.ndarray,
-                   reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Where the face each ray sees must end: (N, 9, 2) points between ray j and j + 1, and
-        (N, 9) whether there is one.
-
-        As the robot moves, ray j's hits of the last ``face_scans`` scans trace the face it
-        sees; three of them on a line give the face's line. A free neighbour ray crosses that
-        line at a point the face cannot reach (the ray went on past it), so the face ends,
-        a box's corner stands, before the crossing: the crossing is taken as the corner.
-        Box corners that only one ray sees are found so before the robot is upon them.
-        """
-        cfg = self.config
-        n, k = hits.shape[:2]
-        back = (self.calls[idx, None] - np.arange(1, cfg.face_scans + 1)[None, :]) % (
-            self.memory_steps)
-        old = self.points[idx[:, None], back, :k]  # (N, S, 9, 2), newest first
-        old_ok = self.seen[idx[:, None], back, :k] & ~self.floor_hit[idx[:, None], back]
-        old_ok &= (self.calls[idx, None] > np.arange(cfg.face_scans)[None, :])[..., None]
-        spread = np.linalg.norm(old - hits[:, None], axis=-1)
-        far = old_ok & (spread > 0.03)
-        # the oldest hit far enough away sets the line, the ones between must lie on it
-        last = cfg.face_scans - 1 - np.argmax(far[:, ::-1], axis=1)  # (N, 9)
-        rows = np.arange(n)[:, None]
-        rays = np.arange(k)[None, :]
-        anchor = old[rows, last, rays]  # (N, 9, 2)
-        direction = anchor - hits
-        length = np.maximum(np.linalg.norm(direction, axis=-1), 1e-9)
-        along = direction / length[..., None]
-        rel = old - hits[:, None]
-        off = np.abs(rel[..., 0] * along[:, None, :, 1] - rel[..., 1] * along[:, None, :, 0])
-        between = old_ok & (np.arange(cfg.face_scans)[None, :, None] < last[:, None, :]) & (
-            spread > 0.005)
-        on_line = between & (off < cfg.flat_tolerance)
-        line_ok = measured & far.any(axis=1) & on_line.any(axis=1) & ~(
-            between & ~on_line).any(axis=1)
-        # the line of ray j against the free ray j + 1 (corner after j) or of ray j + 1
-        # against the free ray j (corner before j + 1)
-        nxt = np.roll(np.arange(k), -1)
-        free = ~measured & (reach > 0)
-        out = np.zeros((n, k, 2))
-        ok = np.zeros((n, k), dtype=bool)
-        for mine, other in ((np.arange(k), nxt), (nxt, np.arange(k))):
-            p, d = hits[:, mine], along[:, mine]
-            e = np.stack([np.cos(angles[:, other]), np.sin(angles[:, other])], axis=-1)
-            # position + s e = p + t d
-            det = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
-            w = p - position[:, None, :]
-            s_ray = (d[..., 0] * w[..., 1] - d[..., 1] * w[..., 0]) / np.where(
-                np.abs(det) > 1e-6, -det, np.inf)
-            use = (line_ok[:, mine] & free[:, other] & (np.abs(det) > 1e-6) & (s_ray > 0)
-                   & ~ok)
-            out = np.where(use[..., None], position[:, None, :] + s_ray[..., None] * e, out)
-            ok |= use
-        return out, ok
-
-    def _between_rays(self, position: np.ndarray, hits: np.ndarray, measured: np.ndarray,
-                      seen: np.ndarray, gaps: np.ndarray, reach: np.ndarray, angles: np.ndarray,
-                      known: np.ndarray, known_seen: np.ndarray, face_corner: np.ndarray,
-                      face_ok: np.ndarray, bounds: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
-        """One inferred obstacle point (N, 9, 2) in the 40 degree gap after each ray.
-
-        Both rays j and j+1 hit: if other hit points (``known``, (N, K, 2): this
-        and earlier scans) continue the line through the two hits, the surface
-        is flat and as near as the nearest point of the segment between them;
-        otherwise a box corner may hide between the rays. Box corners are right
-        angles, so the corner sees the two hits at 90 degrees and lies on the
-        circle over them (Thales): the point of that circle nearest to the robot
-        is taken. Only one ray hits, nearer than ``corner_gap``: a surface facing
-        it would have reached the other ray too, so it ends between them; the
-        point is put at the hit's range, half-way to the free ray. Two hits on one arena
-        wall (``bounds`` (N, 4), each robot's xmin, xmax, ymin, ymax) are flat.
-        """
-        cfg = self.config
-        nxt = np.roll(np.arange(hits.shape[1]), -1)
-        a, b = hits, hits[:, nxt]
-        edge = b - a
-        length = np.maximum(np.linalg.norm(edge, axis=-1), 1e-9)
-        along = edge / length[..., None]
-        t = np.clip(np.einsum("nkj,nkj->nk", position[:, None, :] - a, along) / length, 0.0, 1.0)
-        on_segment = a + t[..., None] * edge
-        # flat: a known hit on the same line, beyond either end of the segment
-        flat = flat_segments(known, known_seen, a, along, length, cfg.flat_extension,
-                             cfg.flat_tolerance)
-        if bounds is not None:
-            for axis, column in ((0, 0), (0, 1), (1, 2), (1, 3)):
-                wall = bounds[:, column, None]
-                flat |= (np.abs(a[..., axis] - wall) < cfg.flat_tolerance) & (
-                    np.abs(b[..., axis] - wall) < cfg.flat_tolerance)
-        middle = 0.5 * (a + b)
-        to_robot = position[:, None, :] - middle
-        to_robot /= np.maximum(np.linalg.norm(to_robot, axis=-1), 1e-9)[..., None]
-        thales = middle + 0.5 * length[..., None] * to_robot
-        # a corner cannot lie inside the body: nearer than tight_gap, it is put at tight_gap
-        radius = (reach - gaps)[..., None]
-        off_centre = thales - position[:, None, :]
-        distance = np.maximum(np.linalg.norm(off_centre, axis=-1, keepdims=True), 1e-9)
-        thales = position[:, None, :] + off_centre * np.maximum(
-            1.0, (radius + cfg.tight_gap) / distance)
-        # hits whose chord crosses the body lie on two obstacles (one convex obstacle holding
-        # both would overlap the robot): no corner between them (a robot between two walls)
-        chord_clear = np.linalg.norm(on_segment - position[:, None, :], axis=-1) > (
-            radius[..., 0] + cfg.tight_gap)
-        # ``measured``: hits beyond the minimum range (a nearer one is no point to draw lines by)
-        both = measured & measured[:, nxt] & chord_clear
-        pair_point = np.where(flat[..., None], on_segment, thales)
-
-        near = gaps < cfg.corner_gap
-        corner_here = near & seen & ~seen[:, nxt]  # the corner lies after ray j
-        corner_next = near[:, nxt] & seen[:, nxt] & ~seen  # ... or before ray j+1
-        half = 0.5 * cfg.sensor_spacing
-        corner_range = np.where(corner_here, reach, reach[:, nxt])
-        corner_angle = np.where(corner_here, angles + half, angles[:, nxt] - half)
-        corner = position[:, None, :] + corner_range[..., None] * np.stack(
-            [np.cos(corner_angle), np.sin(corner_angle)], axis=-1)
-        # where the face a ray sees is known, it ends before the free neighbour ray (any range)
-        single = (seen & ~seen[:, nxt]) | (seen[:, nxt] & ~seen)
-        corner = np.where(face_ok[..., None], face_corner, corner)
-        cornered = (corner_here | corner_next | (face_ok & single))
-        points = np.where(both[..., None], pair_point, corner)
-        return points, both | cornered
-
     def _refuted(self, points: np.ndarray, origins: np.ndarray, angles: np.ndarray,
                  reach: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """(N, P) bool: a ray (from ``origins`` (N, R, 2) at ``angles`` (N, R), free from the
@@ -738,86 +616,42 @@ class ObstacleAvoidance:
         """The obstacle points of robots ``idx``: IR hits, points inferred between rays, neighbours.
         """
         cfg = self.config
-        radius = self.body_radius[idx]
-        angles = heading[:, None] + self.offsets[None, :]
-        rays = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (N, 9, 2)
+        f = np.float64
+        radius = np.ascontiguousarray(self.body_radius[idx], f)
+        angles = np.ascontiguousarray(heading[:, None] + self.offsets[None, :], f)
         candidate, seen = self.classify_ir(idx, ir)
         # a reading at the sensor's minimum range means "this near or nearer" (a hard point)
-        floor = ir <= cfg.ir_min_range + 1e-6
-        hits = position[:, None, :] + (radius[:, None] + ir)[..., None] * rays
-        k = cfg.n_sensors
-        known = np.concatenate([hits, self.points[idx, :, :k].reshape(idx.size, -1, 2)], axis=1)
-        known_seen = np.concatenate([seen, self.seen[idx, :, :k].reshape(idx.size, -1)], axis=1)
-        face_corner, face_ok = self._face_ends(idx, position, hits, seen & ~floor, angles,
-                                               radius[:, None] + ir)
-        between, between_seen = self._between_rays(position, hits, seen & ~floor, seen, ir,
-                                                   radius[:, None] + ir, angles, known,
-                                                   known_seen, face_corner, face_ok,
-                                                   None if self.bounds is None
-                                                   else self.bounds[idx])
+        floor = np.ascontiguousarray(ir <= cfg.ir_min_range + 1e-6)
         slot = self.calls[idx] % self.memory_steps
-        self.points[idx, slot] = np.concatenate([hits, between], axis=1)
-        self.seen[idx, slot] = np.concatenate([seen, between_seen], axis=1)
-        self.floor_hit[idx, slot] = floor
-        self.ray_origin[idx, slot] = position
-        self.ray_angle[idx, slot] = angles
-        self.ray_reach[idx, slot] = radius[:, None] + ir
-        # an inferred corner where a ray of the last memory seconds went on freely is not there:
-        # the new ones against every remembered ray, the remembered ones against the new rays
-        t = self.memory_steps
-        self.seen[idx, slot, k:] &= ~self._refuted(
-            between, self.ray_origin[idx][:, :, None, :].repeat(k, axis=2).reshape(-1, t * k, 2),
-            self.ray_angle[idx].reshape(-1, t * k), self.ray_reach[idx].reshape(-1, t * k),
-            radius)
-        stored = self.points[idx, :, k:].reshape(-1, t * k, 2)
-        self.seen[idx, :, k:] &= ~self._refuted(
-            stored, np.repeat(position[:, None, :], k, axis=1), angles, radius[:, None] + ir,
-            radius).reshape(-1, t, k)
         # a run of candidates just confirmed: its earlier hits (stored unbelieved) are real too
         confirmed = seen & (self.run[idx] == cfg.confirm_steps) & candidate
-        for back in range(1, min(cfg.confirm_steps, self.memory_steps)):
-            earlier = (self.calls[idx] - back) % self.memory_steps
-            self.seen[idx[:, None], earlier[:, None], np.arange(k)] |= confirmed
-        self.calls[idx] += 1
+        half = 0.5 * cfg.sensor_spacing
+        corner = np.stack([angles + half, np.roll(angles, -1, axis=1) - half], axis=1)
+        memory = self.ray_angle[idx]
+        idx = np.ascontiguousarray(idx, np.int64)
+        scan_kernel(idx, np.ascontiguousarray(position, f), radius, np.ascontiguousarray(ir, f),
+                    np.cos(angles), np.sin(angles), np.cos(corner), np.sin(corner), angles,
+                    np.ascontiguousarray(seen, np.bool_), floor,
+                    np.ascontiguousarray(confirmed, np.bool_),
+                    np.full((idx.size, 4), np.nan) if self.bounds is None
+                    else np.ascontiguousarray(self.bounds[idx], f),
+                    np.cos(memory), np.sin(memory), self.points, self.seen, self.floor_hit,
+                    self.ray_origin, self.ray_angle, self.ray_reach, self.calls,
+                    int(cfg.face_scans), float(cfg.flat_tolerance), float(cfg.flat_extension),
+                    float(cfg.tight_gap), float(cfg.corner_gap), float(cfg.refute_width),
+                    float(cfg.refute_margin), int(cfg.confirm_steps))
 
-        n = idx.size
-        points = self.points[idx].reshape(n, -1, 2)
-        seen = self.seen[idx].reshape(n, -1)
-        nb_rel = neighbours[:, :, 0:2]
-        nb_ok = neighbours[:, :, 4] > 0.5
-        rel = points - position[:, None, :]
-        # remembered hits on a neighbour's body are stale (it moves): the neighbour term covers it
-        on_neighbour = np.linalg.norm(rel[:, :, None, :] - nb_rel[:, None, :, :], axis=-1)
-        on_neighbour = (on_neighbour < radius[:, None, None] + 0.08) & nb_ok[:, None, :]
-        current = self.point_slot[None, :] == slot[:, None]
-        on_neighbour = on_neighbour.any(axis=2)
-        seen = seen & (current | ~on_neighbour)
-        gaps = np.where(seen, np.linalg.norm(rel, axis=-1) - radius[:, None], np.inf)
-        static = seen & ~on_neighbour
-        static_gaps = np.where(static, gaps, np.inf)
-        self.static_gap[idx] = static_gaps.min(axis=1, initial=np.inf)
-        # the unit vector toward that point (zero when there is none), for a search that
-        # follows walls (mechanical PSO's stagnation_walk="wall")
-        if static_gaps.shape[1]:
-            nearest_static = np.argmin(static_gaps, axis=1)
-            toward = rel[np.arange(idx.size), nearest_static]
-            toward = toward / np.maximum(np.linalg.norm(toward, axis=1), 1e-9)[:, None]
-            self.static_direction[idx] = np.where(
-                np.isfinite(self.static_gap[idx])[:, None], toward, 0.0)
-
-        # the neighbour's radius is not told: it is taken equal to the robot's own
-        nb_dist = np.linalg.norm(nb_rel, axis=-1)
-        nb_gap = np.where(nb_ok, nb_dist - 2.0 * radius[:, None], np.inf)
-        hard = current & ~self.point_inferred & np.tile(floor, (1, 2 * self.memory_steps))
-        no = np.zeros(nb_gap.shape, dtype=bool)
-        rel = np.concatenate([rel, nb_rel], axis=1)
-        return Constraints(
-            directions=rel / np.maximum(np.linalg.norm(rel, axis=-1), 1e-9)[..., None],
-            gaps=np.concatenate([gaps, nb_gap], axis=1),
-            inferred=np.concatenate([np.broadcast_to(self.point_inferred, gaps.shape), no],
-                                    axis=1),
-            neighbour=np.concatenate([np.zeros(gaps.shape, dtype=bool), ~no], axis=1),
-            hard=np.concatenate([hard & seen, no], axis=1))
+        n, b = idx.size, neighbours.shape[1]
+        m = self.points.shape[1] * self.points.shape[2]
+        directions = np.empty((n, m + b, 2))
+        gaps = np.empty((n, m + b))
+        inferred, neighbour, hard = (np.empty((n, m + b), dtype=np.bool_) for _ in range(3))
+        obstacle_points_kernel(self.points, self.seen, idx, np.ascontiguousarray(position, f),
+                               radius, np.ascontiguousarray(neighbours, f),
+                               np.ascontiguousarray(slot, np.int64), floor, self.static_gap,
+                               self.static_direction, directions, gaps, inferred, neighbour, hard)
+        return Constraints(directions=directions, gaps=gaps, inferred=inferred,
+                           neighbour=neighbour, hard=hard)
 
     def safe_velocity(self, idx: np.ndarray, position: np.ndarray, heading: np.ndarray,
                       ir: np.ndarray, neighbours: np.ndarray, desired: np.ndarray,

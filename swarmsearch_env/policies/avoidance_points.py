@@ -1,0 +1,339 @@
+"""Compiled kernels of the avoidance layer's obstacle points (:mod:`.avoidance`).
+
+One loop over robots and points in place of the vectorised numpy of
+``ObstacleAvoidance._constraints``: no (N, P, K, 2) temporaries and no thousands of
+small numpy calls per step. Each kernel does the floating-point operations of the
+numpy original in the same order (a 2-vector's norm is ``sqrt(x*x + y*y)``, as
+``np.linalg.norm``; cosines and sines come from numpy), so the results are the same
+bit for bit; ``tests/reference_avoidance.py`` keeps the numpy original.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+def _obstacle_points(points: np.ndarray, seen: np.ndarray, idx: np.ndarray,
+                     position: np.ndarray, radius: np.ndarray, neighbours: np.ndarray,
+                     slot: np.ndarray, floor: np.ndarray, static_gap: np.ndarray,
+                     static_direction: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
+                     inferred: np.ndarray, neighbour: np.ndarray,
+                     hard: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The constraint arrays of robots ``idx`` from their memory (``points``, ``seen``: the
+    state arrays) and neighbours (N, B, 5); sets ``static_gap`` and ``static_direction``.
+
+    Point p of robot i is memory slot ``p // K``, entry ``p % K`` (K = 2 * 9: the 9 ray
+    hits, then the 9 inferred points); the B neighbours follow. A remembered point (not of
+    the current ``slot``) within ``radius + 0.08`` of a valid neighbour is dropped (it is
+    stale: the neighbour moves); a point on a neighbour is never the nearest static one
+    (``static_gap``: the first nearest, NaN propagating as ``np.min``/``np.argmin``).
+    """
+    n = idx.size
+    t, kk = points.shape[1], points.shape[2]
+    k = floor.shape[1]
+    m = t * kk
+    b = neighbours.shape[1]
+    for i in range(n):
+        r = idx[i]
+        px, py = position[i, 0], position[i, 1]
+        rad = radius[i]
+        near = rad + 0.08
+        low = np.inf
+        low_p = 0
+        for s in range(t):
+            current = s == slot[i]
+            for q in range(kk):
+                p = s * kk + q
+                rx = points[r, s, q, 0] - px
+                ry = points[r, s, q, 1] - py
+                on = False
+                for j in range(b):
+                    if neighbours[i, j, 4] > 0.5:
+                        dx = rx - neighbours[i, j, 0]
+                        dy = ry - neighbours[i, j, 1]
+                        if math.sqrt(dx * dx + dy * dy) < near:
+                            on = True
+                            break
+                ok = seen[r, s, q] and (current or not on)
+                dist = math.sqrt(rx * rx + ry * ry)
+                gap = dist - rad if ok else np.inf
+                gaps[i, p] = gap
+                static = gap if ok and not on else np.inf
+                if p == 0 or (not math.isnan(low) and (math.isnan(static) or static < low)):
+                    low, low_p = static, p
+                scale = 1e-9 if dist < 1e-9 else dist  # np.maximum: NaN stays NaN
+                directions[i, p, 0] = rx / scale
+                directions[i, p, 1] = ry / scale
+                inferred[i, p] = q >= k
+                neighbour[i, p] = False
+                hard[i, p] = current and q < k and floor[i, q] and ok
+        static_gap[r] = low
+        if m:
+            s, q = low_p // kk, low_p % kk
+            tx = points[r, s, q, 0] - px
+            ty = points[r, s, q, 1] - py
+            norm = math.sqrt(tx * tx + ty * ty)
+            scale = 1e-9 if norm < 1e-9 else norm
+            finite = math.isfinite(low)
+            static_direction[r, 0] = tx / scale if finite else 0.0
+            static_direction[r, 1] = ty / scale if finite else 0.0
+        for j in range(b):
+            p = m + j
+            nx, ny = neighbours[i, j, 0], neighbours[i, j, 1]
+            dist = math.sqrt(nx * nx + ny * ny)
+            gaps[i, p] = dist - 2.0 * rad if neighbours[i, j, 4] > 0.5 else np.inf
+            scale = 1e-9 if dist < 1e-9 else dist
+            directions[i, p, 0] = nx / scale
+            directions[i, p, 1] = ny / scale
+            inferred[i, p] = False
+            neighbour[i, p] = True
+            hard[i, p] = False
+
+
+obstacle_points_kernel = njit(cache=True, nogil=True)(_obstacle_points)
+
+
+@njit(cache=True, nogil=True)
+def _through(x: float, y: float, ox: float, oy: float, c: float, s: float, reach: float,
+             radius: float, width: float, margin: float) -> bool:  # pragma: no cover - compiled
+    """A ray from ``(ox, oy)`` along ``(c, s)``, free from ``radius`` to ``reach - margin``,
+    passed within ``width`` of ``(x, y)`` (the test of :func:`_refute`)."""
+    w0 = x - ox
+    w1 = y - oy
+    along = w0 * c + w1 * s
+    return along > radius and along < reach - margin and abs(w0 * s - w1 * c) < width
+
+
+@njit(cache=True, nogil=True)
+def _face_ends(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
+               reach: np.ndarray, cos: np.ndarray, sin: np.ndarray, points: np.ndarray,
+               seen: np.ndarray, floor_hit: np.ndarray, calls: int, face_scans: int,
+               tolerance: float, out: np.ndarray,
+               ok: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``ObstacleAvoidance._face_ends`` of robot (state row) ``r`` at ``(px, py)``: into
+    ``out`` (9, 2) and ``ok`` (9,) where the face each ray sees ends before a free neighbour
+    ray, from the ray's hits of its last ``face_scans`` scans."""
+    t = points.shape[1]
+    k = hits.shape[0]
+    along = np.empty((k, 2))
+    line_ok = np.empty(k, dtype=np.bool_)
+    for j in range(k):
+        hx, hy = hits[j, 0], hits[j, 1]
+        # the oldest hit far enough away sets the line, the ones between must lie on it
+        last = face_scans - 1
+        far = False
+        for s in range(face_scans - 1, -1, -1):
+            b = (calls - (s + 1)) % t
+            if seen[r, b, j] and not floor_hit[r, b, j] and calls > s:
+                dx, dy = points[r, b, j, 0] - hx, points[r, b, j, 1] - hy
+                if math.sqrt(dx * dx + dy * dy) > 0.03:
+                    last, far = s, True
+                    break
+        b = (calls - (last + 1)) % t
+        dx, dy = points[r, b, j, 0] - hx, points[r, b, j, 1] - hy
+        length = math.sqrt(dx * dx + dy * dy)
+        length = 1e-9 if length < 1e-9 else length
+        along[j, 0], along[j, 1] = dx / length, dy / length
+        on, off = False, False
+        for s in range(last):
+            b = (calls - (s + 1)) % t
+            if seen[r, b, j] and not floor_hit[r, b, j] and calls > s:
+                dx, dy = points[r, b, j, 0] - hx, points[r, b, j, 1] - hy
+                if math.sqrt(dx * dx + dy * dy) > 0.005:
+                    if abs(dx * along[j, 1] - dy * along[j, 0]) < tolerance:
+                        on = True
+                    else:
+                        off = True
+        line_ok[j] = measured[j] and far and on and not off
+    for j in range(k):
+        out[j, 0], out[j, 1], ok[j] = 0.0, 0.0, False
+    # the line of ray j against the free ray j + 1 (corner after j) or of ray j + 1 against
+    # the free ray j (corner before j + 1)
+    for second in range(2):
+        for j in range(k):
+            mine, other = (j, (j + 1) % k) if second == 0 else ((j + 1) % k, j)
+            if ok[j] or not line_ok[mine] or measured[other] or not reach[other] > 0:
+                continue
+            d0, d1 = along[mine, 0], along[mine, 1]
+            e0, e1 = cos[other], sin[other]
+            det = d0 * e1 - d1 * e0
+            if not abs(det) > 1e-6:
+                continue
+            w0, w1 = hits[mine, 0] - px, hits[mine, 1] - py
+            s_ray = (d0 * w1 - d1 * w0) / -det
+            if s_ray > 0:
+                out[j, 0], out[j, 1], ok[j] = px + s_ray * e0, py + s_ray * e1, True
+
+
+@njit(cache=True, nogil=True)
+def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
+             seen_now: np.ndarray, ir: np.ndarray, reach: np.ndarray, cos_corner: np.ndarray,
+             sin_corner: np.ndarray, points: np.ndarray, seen: np.ndarray, bounds: np.ndarray,
+             face: np.ndarray, face_ok: np.ndarray, tolerance: float, extension: float,
+             tight_gap: float, corner_gap: float, out: np.ndarray,
+             out_seen: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``ObstacleAvoidance._between_rays`` of robot (state row) ``r`` at ``(px, py)``: into
+    ``out`` (9, 2) and ``out_seen`` (9,) the point inferred after each ray; the known points
+    of the flat test are this scan's hits (``seen_now``) and the memory's (``points``,
+    ``seen``), as :func:`_flat` tests them."""
+    t = points.shape[1]
+    k = hits.shape[0]
+    for j in range(k):
+        nj = (j + 1) % k
+        ax, ay, bx, by = hits[j, 0], hits[j, 1], hits[nj, 0], hits[nj, 1]
+        ex, ey = bx - ax, by - ay
+        length = math.sqrt(ex * ex + ey * ey)
+        length = 1e-9 if length < 1e-9 else length
+        al0, al1 = ex / length, ey / length
+        u = ((px - ax) * al0 + (py - ay) * al1) / length
+        if not math.isnan(u):  # np.clip: NaN stays NaN, -0.0 becomes 0.0
+            u = u if u > 0.0 else 0.0
+            u = u if u < 1.0 else 1.0
+        sx, sy = ax + u * ex, ay + u * ey
+        # flat: a known hit on the same line, beyond either end of the segment
+        flat = False
+        for m in range(k * (t + 1)):
+            if m < k:
+                if not seen_now[m]:
+                    continue
+                qx, qy = hits[m, 0], hits[m, 1]
+            else:
+                s, q = (m - k) // k, (m - k) % k
+                if not seen[r, s, q]:
+                    continue
+                qx, qy = points[r, s, q, 0], points[r, s, q, 1]
+            r0, r1 = qx - ax, qy - ay
+            along = r0 * al0 + r1 * al1
+            if along < -extension or along > length + extension:
+                if abs(r0 * al1 - r1 * al0) < tolerance:
+                    flat = True
+                    break
+        for axis in range(2):
+            for column in range(2 * axis, 2 * axis + 2):
+                wall = bounds[column]
+                a_on = abs((ax if axis == 0 else ay) - wall) < tolerance
+                b_on = abs((bx if axis == 0 else by) - wall) < tolerance
+                flat = flat or (a_on and b_on)
+        mx, my = 0.5 * (ax + bx), 0.5 * (ay + by)
+        tx, ty = px - mx, py - my
+        norm = math.sqrt(tx * tx + ty * ty)
+        norm = 1e-9 if norm < 1e-9 else norm
+        tx, ty = tx / norm, ty / norm
+        thx, thy = mx + 0.5 * length * tx, my + 0.5 * length * ty
+        # a corner cannot lie inside the body: nearer than tight_gap, it is put at tight_gap
+        body = reach[j] - ir[j]
+        ox, oy = thx - px, thy - py
+        distance = math.sqrt(ox * ox + oy * oy)
+        distance = 1e-9 if distance < 1e-9 else distance
+        scale = (body + tight_gap) / distance
+        scale = 1.0 if scale < 1.0 else scale
+        thx, thy = px + ox * scale, py + oy * scale
+        cx, cy = sx - px, sy - py
+        chord_clear = math.sqrt(cx * cx + cy * cy) > body + tight_gap
+        both = measured[j] and measured[nj] and chord_clear
+        corner_here = ir[j] < corner_gap and seen_now[j] and not seen_now[nj]
+        corner_next = ir[nj] < corner_gap and seen_now[nj] and not seen_now[j]
+        if face_ok[j]:
+            qx, qy = face[j, 0], face[j, 1]
+        else:
+            side = 0 if corner_here else 1
+            distance = reach[j] if corner_here else reach[nj]
+            qx = px + distance * cos_corner[side, j]
+            qy = py + distance * sin_corner[side, j]
+        single = seen_now[j] != seen_now[nj]
+        if both:
+            out[j, 0], out[j, 1] = (sx, sy) if flat else (thx, thy)
+        else:
+            out[j, 0], out[j, 1] = qx, qy
+        out_seen[j] = both or corner_here or corner_next or (face_ok[j] and single)
+
+
+def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndarray,
+          cos: np.ndarray, sin: np.ndarray, cos_corner: np.ndarray, sin_corner: np.ndarray,
+          angles: np.ndarray, believed: np.ndarray, floor: np.ndarray, confirmed: np.ndarray,
+          bounds: np.ndarray, memory_cos: np.ndarray, memory_sin: np.ndarray,
+          points: np.ndarray, seen: np.ndarray, floor_hit: np.ndarray, ray_origin: np.ndarray,
+          ray_angle: np.ndarray, ray_reach: np.ndarray, calls: np.ndarray, face_scans: int,
+          flat_tolerance: float, flat_extension: float, tight_gap: float, corner_gap: float,
+          refute_width: float, refute_margin: float,
+          confirm_steps: int) -> None:  # pragma: no cover - compiled
+    """One IR scan of robots ``idx`` into their memory (the state arrays ``points`` ...
+    ``calls``): the hits, the point inferred after each ray (:func:`_between`, with the face
+    ends of :func:`_face_ends`), the rays; inferred points that a ray passed through dropped
+    (the new ones against every remembered ray, the remembered ones against the new rays);
+    the earlier hits of a run of candidates just ``confirmed`` believed too.
+
+    ``cos``/``sin`` (N, 9): of the rays (numpy's); ``cos_corner``/``sin_corner``
+    (N, 2, 9): half a spacing after each ray and before the next; ``memory_cos``/``memory_sin``
+    (N, T, 9): of the remembered rays before this scan; ``bounds`` (N, 4), NaN: no walls.
+    """
+    n = idx.size
+    t, kk = points.shape[1], points.shape[2]
+    k = ir.shape[1]
+    hits = np.empty((k, 2))
+    reach = np.empty(k)
+    measured = np.empty(k, dtype=np.bool_)
+    between = np.empty((k, 2))
+    between_seen = np.empty(k, dtype=np.bool_)
+    face = np.empty((k, 2))
+    face_ok = np.empty(k, dtype=np.bool_)
+    for i in range(n):
+        r = idx[i]
+        px, py = position[i, 0], position[i, 1]
+        for j in range(k):
+            reach[j] = radius[i] + ir[i, j]
+            hits[j, 0] = px + reach[j] * cos[i, j]
+            hits[j, 1] = py + reach[j] * sin[i, j]
+            measured[j] = believed[i, j] and not floor[i, j]
+        slot = calls[r] % t
+        _face_ends(r, px, py, hits, measured, reach, cos[i], sin[i], points, seen, floor_hit,
+                   calls[r], face_scans, flat_tolerance, face, face_ok)
+        _between(r, px, py, hits, measured, believed[i], ir[i], reach, cos_corner[i],
+                 sin_corner[i], points, seen, bounds[i], face, face_ok, flat_tolerance,
+                 flat_extension, tight_gap, corner_gap, between, between_seen)
+        for j in range(k):
+            points[r, slot, j, 0], points[r, slot, j, 1] = hits[j, 0], hits[j, 1]
+            points[r, slot, k + j, 0], points[r, slot, k + j, 1] = between[j, 0], between[j, 1]
+            seen[r, slot, j] = believed[i, j]
+            seen[r, slot, k + j] = between_seen[j]
+            floor_hit[r, slot, j] = floor[i, j]
+            ray_angle[r, slot, j] = angles[i, j]
+            ray_reach[r, slot, j] = reach[j]
+        ray_origin[r, slot, 0], ray_origin[r, slot, 1] = px, py
+        # the new inferred points against every remembered ray (this scan's included)
+        for q in range(k):
+            hit = False
+            for s in range(t):
+                ox, oy = ray_origin[r, s, 0], ray_origin[r, s, 1]
+                for j in range(k):
+                    c = cos[i, j] if s == slot else memory_cos[i, s, j]
+                    e = sin[i, j] if s == slot else memory_sin[i, s, j]
+                    if _through(between[q, 0], between[q, 1], ox, oy, c, e, ray_reach[r, s, j],
+                                radius[i], refute_width, refute_margin):
+                        hit = True
+                        break
+                if hit:
+                    break
+            if hit:
+                seen[r, slot, k + q] = False
+        # the remembered inferred points (this scan's included) against the new rays
+        for s in range(t):
+            for q in range(k, kk):
+                for j in range(k):
+                    if _through(points[r, s, q, 0], points[r, s, q, 1], px, py, cos[i, j],
+                                sin[i, j], reach[j], radius[i], refute_width,
+                                refute_margin):
+                        seen[r, s, q] = False
+                        break
+        for back in range(1, min(confirm_steps, t)):
+            earlier = (calls[r] - back) % t
+            for j in range(k):
+                if confirmed[i, j]:
+                    seen[r, earlier, j] = True
+        calls[r] += 1
+
+
+scan_kernel = njit(cache=True, nogil=True)(_scan)
