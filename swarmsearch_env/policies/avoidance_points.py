@@ -50,7 +50,7 @@ def _obstacle_points(points: np.ndarray, seen: np.ndarray, idx: np.ndarray,
                 rx = points[r, s, q, 0] - px
                 ry = points[r, s, q, 1] - py
                 on = False
-                for j in range(b):
+                for j in range(b if seen[r, s, q] else 0):  # only a seen point can be stale
                     if neighbours[i, j, 4] > 0.5:
                         dx = rx - neighbours[i, j, 0]
                         dy = ry - neighbours[i, j, 1]
@@ -169,6 +169,41 @@ def _face_ends(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndar
 
 
 @njit(cache=True, nogil=True)
+def _flat_pair(r: int, ax: float, ay: float, bx: float, by: float, al0: float, al1: float,
+               length: float, hits: np.ndarray, seen_now: np.ndarray, points: np.ndarray,
+               seen: np.ndarray, bounds: np.ndarray, tolerance: float,
+               extension: float) -> bool:  # pragma: no cover - compiled
+    """The segment from hit ``a`` to hit ``b`` (unit ``al``, ``length`` long) continues a flat
+    surface: a known hit (this scan's, the memory's) within ``tolerance`` of its line, more
+    than ``extension`` beyond either end (:func:`_flat`), or both hits on one arena wall."""
+    t = points.shape[1]
+    k = hits.shape[0]
+    for m in range(k * (t + 1)):
+        if m < k:
+            if not seen_now[m]:
+                continue
+            qx, qy = hits[m, 0], hits[m, 1]
+        else:
+            s, q = (m - k) // k, (m - k) % k
+            if not seen[r, s, q]:
+                continue
+            qx, qy = points[r, s, q, 0], points[r, s, q, 1]
+        r0, r1 = qx - ax, qy - ay
+        along = r0 * al0 + r1 * al1
+        if along < -extension or along > length + extension:
+            if abs(r0 * al1 - r1 * al0) < tolerance:
+                return True
+    for column in range(4):
+        wall = bounds[column]
+        if column < 2:
+            if abs(ax - wall) < tolerance and abs(bx - wall) < tolerance:
+                return True
+        elif abs(ay - wall) < tolerance and abs(by - wall) < tolerance:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
 def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
              seen_now: np.ndarray, ir: np.ndarray, reach: np.ndarray, cos_corner: np.ndarray,
              sin_corner: np.ndarray, points: np.ndarray, seen: np.ndarray, bounds: np.ndarray,
@@ -176,10 +211,8 @@ def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarra
              tight_gap: float, corner_gap: float, out: np.ndarray,
              out_seen: np.ndarray) -> None:  # pragma: no cover - compiled
     """``ObstacleAvoidance._between_rays`` of robot (state row) ``r`` at ``(px, py)``: into
-    ``out`` (9, 2) and ``out_seen`` (9,) the point inferred after each ray; the known points
-    of the flat test are this scan's hits (``seen_now``) and the memory's (``points``,
-    ``seen``), as :func:`_flat` tests them."""
-    t = points.shape[1]
+    ``out`` (9, 2) and ``out_seen`` (9,) the point inferred after each ray (the flat test
+    and the Thales corner only where both rays hit)."""
     k = hits.shape[0]
     for j in range(k):
         nj = (j + 1) % k
@@ -193,47 +226,31 @@ def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarra
             u = u if u > 0.0 else 0.0
             u = u if u < 1.0 else 1.0
         sx, sy = ax + u * ex, ay + u * ey
-        # flat: a known hit on the same line, beyond either end of the segment
-        flat = False
-        for m in range(k * (t + 1)):
-            if m < k:
-                if not seen_now[m]:
-                    continue
-                qx, qy = hits[m, 0], hits[m, 1]
-            else:
-                s, q = (m - k) // k, (m - k) % k
-                if not seen[r, s, q]:
-                    continue
-                qx, qy = points[r, s, q, 0], points[r, s, q, 1]
-            r0, r1 = qx - ax, qy - ay
-            along = r0 * al0 + r1 * al1
-            if along < -extension or along > length + extension:
-                if abs(r0 * al1 - r1 * al0) < tolerance:
-                    flat = True
-                    break
-        for axis in range(2):
-            for column in range(2 * axis, 2 * axis + 2):
-                wall = bounds[column]
-                a_on = abs((ax if axis == 0 else ay) - wall) < tolerance
-                b_on = abs((bx if axis == 0 else by) - wall) < tolerance
-                flat = flat or (a_on and b_on)
-        mx, my = 0.5 * (ax + bx), 0.5 * (ay + by)
-        tx, ty = px - mx, py - my
-        norm = math.sqrt(tx * tx + ty * ty)
-        norm = 1e-9 if norm < 1e-9 else norm
-        tx, ty = tx / norm, ty / norm
-        thx, thy = mx + 0.5 * length * tx, my + 0.5 * length * ty
-        # a corner cannot lie inside the body: nearer than tight_gap, it is put at tight_gap
+        # hits whose chord crosses the body lie on two obstacles: no corner between them
         body = reach[j] - ir[j]
-        ox, oy = thx - px, thy - py
-        distance = math.sqrt(ox * ox + oy * oy)
-        distance = 1e-9 if distance < 1e-9 else distance
-        scale = (body + tight_gap) / distance
-        scale = 1.0 if scale < 1.0 else scale
-        thx, thy = px + ox * scale, py + oy * scale
         cx, cy = sx - px, sy - py
         chord_clear = math.sqrt(cx * cx + cy * cy) > body + tight_gap
         both = measured[j] and measured[nj] and chord_clear
+        out_seen[j] = both
+        if both:
+            if _flat_pair(r, ax, ay, bx, by, al0, al1, length, hits, seen_now, points, seen,
+                          bounds, tolerance, extension):
+                out[j, 0], out[j, 1] = sx, sy
+                continue
+            mx, my = 0.5 * (ax + bx), 0.5 * (ay + by)
+            tx, ty = px - mx, py - my
+            norm = math.sqrt(tx * tx + ty * ty)
+            norm = 1e-9 if norm < 1e-9 else norm
+            tx, ty = tx / norm, ty / norm
+            thx, thy = mx + 0.5 * length * tx, my + 0.5 * length * ty
+            # a corner cannot lie inside the body: nearer than tight_gap, it is put at tight_gap
+            ox, oy = thx - px, thy - py
+            distance = math.sqrt(ox * ox + oy * oy)
+            distance = 1e-9 if distance < 1e-9 else distance
+            scale = (body + tight_gap) / distance
+            scale = 1.0 if scale < 1.0 else scale
+            out[j, 0], out[j, 1] = px + ox * scale, py + oy * scale
+            continue
         corner_here = ir[j] < corner_gap and seen_now[j] and not seen_now[nj]
         corner_next = ir[nj] < corner_gap and seen_now[nj] and not seen_now[j]
         if face_ok[j]:
@@ -244,11 +261,8 @@ def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarra
             qx = px + distance * cos_corner[side, j]
             qy = py + distance * sin_corner[side, j]
         single = seen_now[j] != seen_now[nj]
-        if both:
-            out[j, 0], out[j, 1] = (sx, sy) if flat else (thx, thy)
-        else:
-            out[j, 0], out[j, 1] = qx, qy
-        out_seen[j] = both or corner_here or corner_next or (face_ok[j] and single)
+        out[j, 0], out[j, 1] = qx, qy
+        out_seen[j] = corner_here or corner_next or (face_ok[j] and single)
 
 
 def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndarray,
@@ -305,6 +319,8 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
         ray_origin[r, slot, 0], ray_origin[r, slot, 1] = px, py
         # the new inferred points against every remembered ray (this scan's included)
         for q in range(k):
+            if not seen[r, slot, k + q]:
+                continue  # refuting only drops points
             hit = False
             for s in range(t):
                 ox, oy = ray_origin[r, s, 0], ray_origin[r, s, 1]
@@ -322,6 +338,8 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
         # the remembered inferred points (this scan's included) against the new rays
         for s in range(t):
             for q in range(k, kk):
+                if not seen[r, s, q]:
+                    continue
                 for j in range(k):
                     if _through(points[r, s, q, 0], points[r, s, q, 1], px, py, cos[i, j],
                                 sin[i, j], reach[j], radius[i], refute_width,
