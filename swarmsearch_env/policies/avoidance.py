@@ -87,7 +87,7 @@ import numpy as np
 from numba import njit
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
-from .avoidance_points import obstacle_points_kernel, scan_kernel
+from .avoidance_points import noise_std_kernel, obstacle_points_kernel, scan_kernel
 
 # An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0):
 # the 75th percentile of its excess over V0 is sigma * Phi^-1(3/4) (the median would be 0).
@@ -547,23 +547,10 @@ class ObstacleAvoidance:
 
     def _estimate(self, idx: np.ndarray) -> np.ndarray:
         """(N, 9) noise std, V, of the sensors of robots ``idx`` from their samples now."""
-        cfg = self.config
-        samples = self.flicker[idx]  # (N, T, 9)
-        own, count = clipped_noise_std(samples, axis=1)  # (N, 9)
-        pooled = samples.reshape(idx.size, -1)
-        robot, total = clipped_noise_std(pooled, axis=1)  # (N,)
-        # few samples yet: their rms, efficient (E[max(0, n)^2] = sigma^2 / 2) if less robust,
-        # or the estimate from the start if higher (noise_prior before the second reading).
-        # Noise flickers half the samples; one glimpse of an obstacle is not noise.
-        valid = np.where(np.isfinite(pooled), pooled, 0.0)
-        flickers = np.sum(valid > 0, axis=1)
-        rms = np.sqrt(2.0 * np.sum(valid**2, axis=1) / np.maximum(total, 1))
-        rms = np.where((flickers >= 2) & (flickers >= 0.25 * total), rms, 0.0)
-        start = self.start_noise[idx]
-        early = np.maximum(rms, np.where(np.isnan(start), cfg.noise_prior, start))
-        robot = np.where(total >= cfg.noise_min_samples, robot, early)
-        own = np.where(count >= cfg.noise_min_samples, own, 0.0)
-        return np.maximum(own, robot[:, None])
+        out = np.empty((idx.size, self.config.n_sensors))
+        noise_std_kernel(self.flicker, np.ascontiguousarray(idx, np.int64), self.start_noise,
+                         float(self.config.noise_prior), int(self.config.noise_min_samples), out)
+        return out
 
     def classify_ir(self, idx: np.ndarray, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 9) candidate and believed hits of the readings ``ir`` (m) of robots ``idx``.

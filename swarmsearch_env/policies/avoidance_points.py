@@ -355,3 +355,139 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
 
 
 scan_kernel = njit(cache=True, nogil=True)(_scan)
+
+
+# An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0):
+# the 75th percentile of its excess over V0 is sigma * Phi^-1(3/4) (the median would be 0).
+CLIPPED_EXCESS_Q75 = 0.6745
+
+
+@njit(cache=True, nogil=True)
+def _block_sum(a: np.ndarray, start: int, n: int) -> float:  # pragma: no cover - compiled
+    """numpy's sum of up to 128 contiguous values ``a[start:start + n]``: 8 accumulators."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[start + i]
+        return res
+    r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
+    r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[start + i]
+        r1 += a[start + i + 1]
+        r2 += a[start + i + 2]
+        r3 += a[start + i + 3]
+        r4 += a[start + i + 4]
+        r5 += a[start + i + 5]
+        r6 += a[start + i + 6]
+        r7 += a[start + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[start + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_sum(a: np.ndarray, n: int) -> float:  # pragma: no cover - compiled
+    """The sum of ``a[:n]`` as ``np.sum`` adds a contiguous axis: halves (a multiple of 8
+    long) summed pairwise down to blocks of 128 (:func:`_block_sum`). numpy recurses; this
+    walks the same tree with a stack (a cached numba function that recurses crashes)."""
+    starts = np.empty(64, np.int64)
+    sizes = np.empty(64, np.int64)
+    phase = np.empty(64, np.int64)
+    values = np.empty(64)
+    starts[0], sizes[0], phase[0] = 0, n, 0
+    top, count = 1, 0
+    while top:
+        start, size = starts[top - 1], sizes[top - 1]
+        half = size // 2
+        half -= half % 8
+        if size <= 128:
+            values[count] = _block_sum(a, start, size)
+            count += 1
+            top -= 1
+        elif phase[top - 1] < 2:  # push the first half, then the second
+            second = phase[top - 1]
+            phase[top - 1] += 1
+            starts[top] = start + half * second
+            sizes[top] = size - half if second else half
+            phase[top] = 0
+            top += 1
+        else:
+            count -= 1
+            values[count - 1] = values[count - 1] + values[count]
+            top -= 1
+    return values[0]
+
+
+@njit(cache=True, nogil=True)
+def _clip_cap(values: np.ndarray, buf: np.ndarray) -> tuple[float, int]:  # pragma: no cover
+    """The cap of :func:`~.avoidance.clipped_noise_std` (4 std from the interpolated 75th
+    percentile of the finite ``values``, as ``nan_quantile``) and their count."""
+    count = 0
+    for v in values:
+        if math.isfinite(v):
+            buf[count] = v
+            count += 1
+    ordered = np.sort(buf[:count])
+    top = max(count - 1, 0)
+    pos = 0.75 * top
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, top)
+    a = ordered[lo] if count > 0 else 0.0
+    b = ordered[hi] if count > 0 else 0.0
+    return 4.0 * (a + (pos - lo) * (b - a)) / CLIPPED_EXCESS_Q75, count
+
+
+def _noise_std(flicker: np.ndarray, rows: np.ndarray, start_noise: np.ndarray, prior: float,
+               min_samples: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``ObstacleAvoidance._estimate``: into ``out`` (N, 9) the noise std, V, of the sensors
+    of robots ``rows`` from their ``flicker`` samples (T, 9) now: :func:`clipped_noise_std`
+    of each sensor's (summed along T in order, as numpy adds a strided axis) and of all
+    together (summed pairwise, as numpy adds a contiguous axis), the early rms."""
+    t, k = flicker.shape[1], flicker.shape[2]
+    buf = np.empty(t * k)
+    squares = np.empty(t * k)
+    for i in range(rows.size):
+        r = rows[i]
+        pooled = flicker[r].reshape(t * k)
+        cap, total = _clip_cap(pooled, buf)
+        kept = 0
+        flickers = 0
+        for p in range(t * k):
+            v = pooled[p]
+            take = math.isfinite(v) and v <= cap
+            kept += take
+            squares[p] = v * v if take else 0.0
+        robot = math.sqrt(2.0 * (0.0 + _pairwise_sum(squares, t * k)) / max(kept, 1))
+        for p in range(t * k):
+            v = pooled[p] if math.isfinite(pooled[p]) else 0.0
+            flickers += v > 0
+            squares[p] = v * v
+        rms = math.sqrt(2.0 * (0.0 + _pairwise_sum(squares, t * k)) / max(total, 1))
+        if not (flickers >= 2 and flickers >= 0.25 * total):
+            rms = 0.0
+        start = start_noise[r]
+        start = prior if math.isnan(start) else start
+        early = rms if rms >= start else start
+        if total < min_samples:
+            robot = early
+        for j in range(k):
+            own_cap, count = _clip_cap(flicker[r, :, j], buf)
+            square = 0.0
+            kept = 0
+            for s in range(t):
+                v = flicker[r, s, j]
+                if math.isfinite(v) and v <= own_cap:
+                    square += v * v
+                    kept += 1
+                else:
+                    square += 0.0
+            own = math.sqrt(2.0 * square / max(kept, 1)) if count >= min_samples else 0.0
+            out[i, j] = own if own >= robot else robot
+
+
+noise_std_kernel = njit(cache=True, nogil=True)(_noise_std)
