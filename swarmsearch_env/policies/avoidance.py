@@ -87,7 +87,7 @@ import numpy as np
 from numba import njit
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
-from .avoidance_points import noise_std_kernel, obstacle_points_kernel, scan_kernel
+from .avoidance_points import noise_kernel, obstacle_points_kernel, scan_kernel
 
 # An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0):
 # the 75th percentile of its excess over V0 is sigma * Phi^-1(3/4) (the median would be 0).
@@ -516,40 +516,14 @@ class ObstacleAvoidance:
         estimate is 0 (a glimpse alone does not count).
         """
         cfg = self.config
-        last, before = self.last_volts[idx], self.previous_volts[idx]
-        # the last reading, between two "nothing seen" ones: in an empty view it is noise
-        # (comparisons with NaN, before the first readings, are False)
-        excess = last - self.free_volts
-        between = ((before <= self.free_volts + 1e-9) & (volts <= self.free_volts + 1e-9)
-                   & (excess <= cfg.noise_band))
-        slot = self.calls[idx] % self.noise_steps
-        self.flicker[idx, slot] = np.where(between, np.maximum(excess, 0.0), np.nan)
-        # the first two readings, the robot still at rest: a change is noise (of pairs with one
-        # reading at V0, 1/3 do not change, 2/3 change by |n|: E[change^2] = 2/3 sigma^2)
-        low, high = np.minimum(volts, last), np.maximum(volts, last)
-        pair = (low <= self.free_volts + 1e-9) & (high <= self.free_volts + cfg.noise_band)
-        change2 = np.sum(np.where(pair, (volts - last) ** 2, 0.0), axis=1)
-        start = np.sqrt(1.5 * change2 / np.maximum(pair.sum(axis=1), 1))
-        second = self.calls[idx] == 1
-        self.start_noise[idx[second]] = start[second]
-        self.previous_volts[idx] = last
-        self.last_volts[idx] = volts
-        if cfg.ir_noise_volts is not None:
-            self.noise[idx] = cfg.ir_noise_volts
-            return self.noise[idx]
-        # the noise changes slowly: with enough samples, recomputed every noise_update seconds
-        total = np.isfinite(self.flicker[idx]).sum(axis=(1, 2))
-        due = ((total < cfg.noise_min_samples) | (self.calls[idx] % self.update_steps == 0)
-               | np.isnan(self.noise[idx, 0]))
-        if due.any():
-            self.noise[idx[due]] = self._estimate(idx[due])
-        return self.noise[idx]
-
-    def _estimate(self, idx: np.ndarray) -> np.ndarray:
-        """(N, 9) noise std, V, of the sensors of robots ``idx`` from their samples now."""
-        out = np.empty((idx.size, self.config.n_sensors))
-        noise_std_kernel(self.flicker, np.ascontiguousarray(idx, np.int64), self.start_noise,
-                         float(self.config.noise_prior), int(self.config.noise_min_samples), out)
+        out = np.empty((idx.size, cfg.n_sensors))
+        noise_kernel(np.ascontiguousarray(idx, np.int64),
+                     np.ascontiguousarray(volts, np.float64), self.last_volts,
+                     self.previous_volts, self.flicker, self.start_noise, self.noise, self.calls,
+                     float(self.free_volts), float(cfg.noise_band),
+                     np.nan if cfg.ir_noise_volts is None else float(cfg.ir_noise_volts),
+                     float(cfg.noise_prior), int(cfg.noise_min_samples),
+                     int(self.update_steps), out)
         return out
 
     def classify_ir(self, idx: np.ndarray, ir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -442,52 +442,103 @@ def _clip_cap(values: np.ndarray, buf: np.ndarray) -> tuple[float, int]:  # prag
     return 4.0 * (a + (pos - lo) * (b - a)) / CLIPPED_EXCESS_Q75, count
 
 
-def _noise_std(flicker: np.ndarray, rows: np.ndarray, start_noise: np.ndarray, prior: float,
-               min_samples: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``ObstacleAvoidance._estimate``: into ``out`` (N, 9) the noise std, V, of the sensors
-    of robots ``rows`` from their ``flicker`` samples (T, 9) now: :func:`clipped_noise_std`
-    of each sensor's (summed along T in order, as numpy adds a strided axis) and of all
-    together (summed pairwise, as numpy adds a contiguous axis), the early rms."""
+@njit(cache=True, nogil=True)
+def _estimate(samples: np.ndarray, start: float, prior: float, min_samples: int,
+              buf: np.ndarray, squares: np.ndarray,
+              out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``ObstacleAvoidance._estimate`` of one robot: into ``out`` (9,) its sensors' noise std,
+    V, from its ``samples`` (T, 9) now: :func:`~.avoidance.clipped_noise_std` of each sensor's
+    (summed along T in order, as numpy adds a strided axis) and of all together (summed
+    pairwise, as numpy adds a contiguous axis), or the early rms (``start``: from the first
+    two readings, NaN: none)."""
+    t, k = samples.shape
+    pooled = samples.reshape(t * k)
+    cap, total = _clip_cap(pooled, buf)
+    kept = 0
+    for p in range(t * k):
+        v = pooled[p]
+        take = math.isfinite(v) and v <= cap
+        kept += take
+        squares[p] = v * v if take else 0.0
+    robot = math.sqrt(2.0 * (0.0 + _pairwise_sum(squares, t * k)) / max(kept, 1))
+    # few samples yet: their rms, or the estimate from the start if higher
+    flickers = 0
+    for p in range(t * k):
+        v = pooled[p] if math.isfinite(pooled[p]) else 0.0
+        flickers += v > 0
+        squares[p] = v * v
+    rms = math.sqrt(2.0 * (0.0 + _pairwise_sum(squares, t * k)) / max(total, 1))
+    if not (flickers >= 2 and flickers >= 0.25 * total):
+        rms = 0.0
+    start = prior if math.isnan(start) else start
+    early = rms if rms >= start else start
+    if total < min_samples:
+        robot = early
+    for j in range(k):
+        own_cap, count = _clip_cap(samples[:, j], buf)
+        square = 0.0
+        kept = 0
+        for s in range(t):
+            v = samples[s, j]
+            take = math.isfinite(v) and v <= own_cap
+            square += v * v if take else 0.0
+            kept += take
+        own = math.sqrt(2.0 * square / max(kept, 1)) if count >= min_samples else 0.0
+        out[j] = own if own >= robot else robot
+
+
+def _noise(idx: np.ndarray, volts: np.ndarray, last_volts: np.ndarray,
+           previous_volts: np.ndarray, flicker: np.ndarray, start_noise: np.ndarray,
+           noise: np.ndarray, calls: np.ndarray, free_volts: float, band: float, fixed: float,
+           prior: float, min_samples: int, update_steps: int,
+           out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``ObstacleAvoidance.noise_estimate``: feeds robots ``idx`` their readings ``volts``
+    (N, 9) (the state arrays ``last_volts`` ... ``noise``) and puts the noise std in use into
+    ``out`` (N, 9): ``fixed`` when it is not NaN, else the estimate (:func:`_estimate`),
+    recomputed while samples are few, every ``update_steps`` calls, and at the first."""
     t, k = flicker.shape[1], flicker.shape[2]
     buf = np.empty(t * k)
     squares = np.empty(t * k)
-    for i in range(rows.size):
-        r = rows[i]
-        pooled = flicker[r].reshape(t * k)
-        cap, total = _clip_cap(pooled, buf)
-        kept = 0
-        flickers = 0
-        for p in range(t * k):
-            v = pooled[p]
-            take = math.isfinite(v) and v <= cap
-            kept += take
-            squares[p] = v * v if take else 0.0
-        robot = math.sqrt(2.0 * (0.0 + _pairwise_sum(squares, t * k)) / max(kept, 1))
-        for p in range(t * k):
-            v = pooled[p] if math.isfinite(pooled[p]) else 0.0
-            flickers += v > 0
-            squares[p] = v * v
-        rms = math.sqrt(2.0 * (0.0 + _pairwise_sum(squares, t * k)) / max(total, 1))
-        if not (flickers >= 2 and flickers >= 0.25 * total):
-            rms = 0.0
-        start = start_noise[r]
-        start = prior if math.isnan(start) else start
-        early = rms if rms >= start else start
-        if total < min_samples:
-            robot = early
+    changes = np.empty(k)
+    for i in range(idx.size):
+        r = idx[i]
+        slot = calls[r] % t
+        pairs = 0
         for j in range(k):
-            own_cap, count = _clip_cap(flicker[r, :, j], buf)
-            square = 0.0
-            kept = 0
+            v, last, before = volts[i, j], last_volts[r, j], previous_volts[r, j]
+            excess = last - free_volts
+            # the last reading, between two "nothing seen" ones: in an empty view it is noise
+            if before <= free_volts + 1e-9 and v <= free_volts + 1e-9 and excess <= band:
+                flicker[r, slot, j] = excess if excess >= 0.0 else 0.0
+            else:
+                flicker[r, slot, j] = np.nan
+            # the first two readings, the robot still at rest: a change is noise
+            pair = False
+            if not (math.isnan(v) or math.isnan(last)):
+                low, high = (v, last) if v < last else (last, v)
+                pair = low <= free_volts + 1e-9 and high <= free_volts + band
+            changes[j] = (v - last) * (v - last) if pair else 0.0
+            pairs += pair
+        if calls[r] == 1:
+            start_noise[r] = math.sqrt(1.5 * (0.0 + _pairwise_sum(changes, k)) / max(pairs, 1))
+        for j in range(k):
+            previous_volts[r, j] = last_volts[r, j]
+            last_volts[r, j] = volts[i, j]
+        if not math.isnan(fixed):
+            for j in range(k):
+                noise[r, j] = fixed
+        else:
+            total = 0
             for s in range(t):
-                v = flicker[r, s, j]
-                if math.isfinite(v) and v <= own_cap:
-                    square += v * v
-                    kept += 1
-                else:
-                    square += 0.0
-            own = math.sqrt(2.0 * square / max(kept, 1)) if count >= min_samples else 0.0
-            out[i, j] = own if own >= robot else robot
+                for j in range(k):
+                    total += math.isfinite(flicker[r, s, j])
+            # the noise changes slowly: with enough samples, recomputed every update_steps
+            if (total < min_samples or calls[r] % update_steps == 0
+                    or math.isnan(noise[r, 0])):
+                _estimate(flicker[r], start_noise[r], prior, min_samples, buf, squares,
+                          noise[r])
+        for j in range(k):
+            out[i, j] = noise[r, j]
 
 
-noise_std_kernel = njit(cache=True, nogil=True)(_noise_std)
+noise_kernel = njit(cache=True, nogil=True)(_noise)
