@@ -49,8 +49,9 @@ the boundary runs into a dead end (a concave corner). Head-on with a neighbour i
 passage too narrow to go round, the robot whose neighbour lies toward +x (+y
 when the neighbour is more above or below than beside it) yields: it backs away
 and to its right. Nothing safe near what the search asks (*stuck*): the policy
-turns the robot on the spot, so that its rays sweep the gaps between them. All
-vectorised over robots and points.
+turns the robot on the spot, so that its rays sweep the gaps between them. The obstacle
+points and the noise estimate are compiled loops over robots (:mod:`.avoidance_points`);
+the rest is vectorised over robots and points.
 
 IR noise. The IR sensors are analog: their noise is in volts, and through the
 flat far end of the characteristic a little of it is a large distance error.
@@ -87,11 +88,10 @@ import numpy as np
 from numba import njit
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
-from .avoidance_points import noise_kernel, obstacle_points_kernel, scan_kernel
+from .avoidance_points import CLIPPED_EXCESS_Q75, noise_kernel, obstacle_points_kernel, scan_kernel
 
-# An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0):
-# the 75th percentile of its excess over V0 is sigma * Phi^-1(3/4) (the median would be 0).
-_CLIPPED_EXCESS_Q75 = 0.6745
+# the 75th percentile of an empty view's clipped excess voltage, in noise stds
+_CLIPPED_EXCESS_Q75 = CLIPPED_EXCESS_Q75
 
 
 @dataclass(frozen=True)
@@ -333,10 +333,10 @@ def _flat(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray, along: n
           out: np.ndarray) -> None:  # pragma: no cover - compiled
     """``out[i, k]``: a seen point of ``known[i]`` lies within ``tolerance`` of the line of
     segment k (from ``start[i, k]`` along the unit ``along[i, k]``, ``length[i, k]`` long),
-    more than ``extension`` beyond either end. The flat-surface test of
-    :meth:`ObstacleAvoidance._between_rays` in the same floating-point operations, without
-    its (N, 9, K, 2) temporaries (``flat_reference`` in tests/reference.py is the numpy
-    original)."""
+    more than ``extension`` beyond either end: the flat-surface test of the points between
+    rays (the layer's own is :func:`.avoidance_points._flat_pair`), in the same floating-point
+    operations as ``flat_reference`` (tests/reference.py, numpy), without its (N, 9, K, 2)
+    temporaries."""
     n, segments = start.shape[0], start.shape[1]
     m = known.shape[1]
     for i in range(n):

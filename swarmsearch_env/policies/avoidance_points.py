@@ -1,11 +1,12 @@
-"""Compiled kernels of the avoidance layer's obstacle points (:mod:`.avoidance`).
+"""Compiled kernels of the avoidance layer (:mod:`.avoidance`): obstacle points, IR noise.
 
-One loop over robots and points in place of the vectorised numpy of
-``ObstacleAvoidance._constraints``: no (N, P, K, 2) temporaries and no thousands of
-small numpy calls per step. Each kernel does the floating-point operations of the
-numpy original in the same order (a 2-vector's norm is ``sqrt(x*x + y*y)``, as
-``np.linalg.norm``; cosines and sines come from numpy), so the results are the same
-bit for bit; ``tests/reference_avoidance.py`` keeps the numpy original.
+Loops over robots and points in place of the vectorised numpy of
+``ObstacleAvoidance._constraints`` and ``noise_estimate``: no (N, P, K, 2) temporaries
+and no thousands of small numpy calls per step. Each kernel does the floating-point
+operations of the numpy original in the same order (a 2-vector's norm is
+``sqrt(x*x + y*y)``, as ``np.linalg.norm``; sums as ``np.sum`` adds, pairwise along a
+contiguous axis; cosines and sines come from numpy), so the results are the same bit for
+bit; ``tests/reference_avoidance.py`` keeps the numpy original.
 """
 
 from __future__ import annotations
@@ -113,9 +114,14 @@ def _face_ends(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndar
                seen: np.ndarray, floor_hit: np.ndarray, calls: int, face_scans: int,
                tolerance: float, out: np.ndarray,
                ok: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``ObstacleAvoidance._face_ends`` of robot (state row) ``r`` at ``(px, py)``: into
-    ``out`` (9, 2) and ``ok`` (9,) where the face each ray sees ends before a free neighbour
-    ray, from the ray's hits of its last ``face_scans`` scans."""
+    """Where the face each ray of robot (state row) ``r`` at ``(px, py)`` sees must end: into
+    ``out`` (9, 2) a point between ray j and j + 1, into ``ok`` (9,) whether there is one.
+
+    As the robot moves, ray j's hits of the last ``face_scans`` scans trace the face it sees;
+    three of them on a line give the face's line. A free neighbour ray crosses that line at
+    a point the face cannot reach (the ray went on past it), so the face ends, a box's
+    corner stands, before the crossing: the crossing is taken as the corner.
+    """
     t = points.shape[1]
     k = hits.shape[0]
     along = np.empty((k, 2))
@@ -210,9 +216,16 @@ def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarra
              face: np.ndarray, face_ok: np.ndarray, tolerance: float, extension: float,
              tight_gap: float, corner_gap: float, out: np.ndarray,
              out_seen: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``ObstacleAvoidance._between_rays`` of robot (state row) ``r`` at ``(px, py)``: into
-    ``out`` (9, 2) and ``out_seen`` (9,) the point inferred after each ray (the flat test
-    and the Thales corner only where both rays hit)."""
+    """The point inferred in the 40 degree gap after each ray of robot (state row) ``r`` at
+    ``(px, py)``: into ``out`` (9, 2), and whether there is one into ``out_seen`` (9,).
+
+    Both rays hit (beyond the minimum range, their chord clear of the body): the nearest
+    point of the segment between them where it continues a flat surface
+    (:func:`_flat_pair`), else the point of the Thales circle over them nearest to the robot
+    (a right-angle corner that may hide between the rays), at ``tight_gap`` from the body
+    at the nearest. One ray hits, nearer than ``corner_gap``, or sees a face that ends
+    (``face``, ``face_ok`` of :func:`_face_ends`): a corner between them.
+    """
     k = hits.shape[0]
     for j in range(k):
         nj = (j + 1) % k
@@ -276,9 +289,10 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
           confirm_steps: int) -> None:  # pragma: no cover - compiled
     """One IR scan of robots ``idx`` into their memory (the state arrays ``points`` ...
     ``calls``): the hits, the point inferred after each ray (:func:`_between`, with the face
-    ends of :func:`_face_ends`), the rays; inferred points that a ray passed through dropped
-    (the new ones against every remembered ray, the remembered ones against the new rays);
-    the earlier hits of a run of candidates just ``confirmed`` believed too.
+    ends of :func:`_face_ends`), the rays (origin, angle, free range); inferred points that
+    a ray passed through dropped (the new ones against every remembered ray, the remembered
+    ones against the new rays); the earlier hits of a run of candidates just ``confirmed``
+    believed too.
 
     ``cos``/``sin`` (N, 9): of the rays (numpy's); ``cos_corner``/``sin_corner``
     (N, 2, 9): half a spacing after each ray and before the next; ``memory_cos``/``memory_sin``
@@ -446,7 +460,7 @@ def _clip_cap(values: np.ndarray, buf: np.ndarray) -> tuple[float, int]:  # prag
 def _estimate(samples: np.ndarray, start: float, prior: float, min_samples: int,
               buf: np.ndarray, squares: np.ndarray,
               out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``ObstacleAvoidance._estimate`` of one robot: into ``out`` (9,) its sensors' noise std,
+    """The noise estimate of one robot: into ``out`` (9,) its sensors' noise std,
     V, from its ``samples`` (T, 9) now: :func:`~.avoidance.clipped_noise_std` of each sensor's
     (summed along T in order, as numpy adds a strided axis) and of all together (summed
     pairwise, as numpy adds a contiguous axis), or the early rms (``start``: from the first
@@ -492,10 +506,11 @@ def _noise(idx: np.ndarray, volts: np.ndarray, last_volts: np.ndarray,
            noise: np.ndarray, calls: np.ndarray, free_volts: float, band: float, fixed: float,
            prior: float, min_samples: int, update_steps: int,
            out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``ObstacleAvoidance.noise_estimate``: feeds robots ``idx`` their readings ``volts``
-    (N, 9) (the state arrays ``last_volts`` ... ``noise``) and puts the noise std in use into
-    ``out`` (N, 9): ``fixed`` when it is not NaN, else the estimate (:func:`_estimate`),
-    recomputed while samples are few, every ``update_steps`` calls, and at the first."""
+    """``ObstacleAvoidance.noise_estimate`` (its docstring says how): feeds robots ``idx``
+    their readings ``volts`` (N, 9) (the state arrays ``last_volts`` ... ``noise``) and puts
+    the noise std in use into ``out`` (N, 9): ``fixed`` when it is not NaN, else the
+    estimate (:func:`_estimate`), recomputed while samples are few, every ``update_steps``
+    calls, and at the first."""
     t, k = flicker.shape[1], flicker.shape[2]
     buf = np.empty(t * k)
     squares = np.empty(t * k)
