@@ -575,6 +575,10 @@ class ObstacleAvoidance:
     def _constraints(self, idx: np.ndarray, position: np.ndarray, heading: np.ndarray,
                      ir: np.ndarray, neighbours: np.ndarray) -> Constraints:
         """The obstacle points of robots ``idx``: IR hits, points inferred between rays, neighbours.
+
+        Compiled loops over the robots (:func:`.avoidance_points._scan` stores the scan in the
+        IR memory, :func:`.avoidance_points._obstacle_points` lists the points); the cosines
+        and sines are numpy's.
         """
         cfg = self.config
         f = np.float64

@@ -27,10 +27,13 @@ def _obstacle_points(points: np.ndarray, seen: np.ndarray, idx: np.ndarray,
     state arrays) and neighbours (N, B, 5); sets ``static_gap`` and ``static_direction``.
 
     Point p of robot i is memory slot ``p // K``, entry ``p % K`` (K = 2 * 9: the 9 ray
-    hits, then the 9 inferred points); the B neighbours follow. A remembered point (not of
-    the current ``slot``) within ``radius + 0.08`` of a valid neighbour is dropped (it is
-    stale: the neighbour moves); a point on a neighbour is never the nearest static one
-    (``static_gap``: the first nearest, NaN propagating as ``np.min``/``np.argmin``).
+    hits, then the 9 inferred points); the B neighbours follow (their gap is taken between
+    two bodies of the robot's radius: a neighbour's is not told). A remembered point (not
+    of the current ``slot``) within ``radius + 0.08`` of a valid neighbour is dropped (it is
+    stale: the neighbour moves, the neighbour term covers it); a point on a neighbour is
+    never the nearest static one (``static_gap`` and the unit vector toward it, zero when
+    there is none, for a search that follows walls; the first nearest, NaN propagating as
+    ``np.min``/``np.argmin``).
     """
     n = idx.size
     t, kk = points.shape[1], points.shape[2]
@@ -331,7 +334,8 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
             ray_angle[r, slot, j] = angles[i, j]
             ray_reach[r, slot, j] = reach[j]
         ray_origin[r, slot, 0], ray_origin[r, slot, 1] = px, py
-        # the new inferred points against every remembered ray (this scan's included)
+        # an inferred corner where a ray of the last memory seconds went on freely is not
+        # there: the new ones against every remembered ray (this scan's included)
         for q in range(k):
             if not seen[r, slot, k + q]:
                 continue  # refuting only drops points
@@ -438,7 +442,8 @@ def _pairwise_sum(a: np.ndarray, n: int) -> float:  # pragma: no cover - compile
 
 
 @njit(cache=True, nogil=True)
-def _clip_cap(values: np.ndarray, buf: np.ndarray) -> tuple[float, int]:  # pragma: no cover
+def _clip_cap(values: np.ndarray,
+              buf: np.ndarray) -> tuple[float, int]:  # pragma: no cover - compiled
     """The cap of :func:`~.avoidance.clipped_noise_std` (4 std from the interpolated 75th
     percentile of the finite ``values``, as ``nan_quantile``) and their count."""
     count = 0
@@ -475,7 +480,9 @@ def _estimate(samples: np.ndarray, start: float, prior: float, min_samples: int,
         kept += take
         squares[p] = v * v if take else 0.0
     robot = math.sqrt(2.0 * (0.0 + _pairwise_sum(squares, t * k)) / max(kept, 1))
-    # few samples yet: their rms, or the estimate from the start if higher
+    # few samples yet: their rms, efficient (E[max(0, n)^2] = sigma^2 / 2) if less robust, or
+    # the estimate from the start if higher (noise_prior before the second reading). Noise
+    # flickers half the samples; one glimpse of an obstacle is not noise.
     flickers = 0
     for p in range(t * k):
         v = pooled[p] if math.isfinite(pooled[p]) else 0.0
@@ -523,11 +530,13 @@ def _noise(idx: np.ndarray, volts: np.ndarray, last_volts: np.ndarray,
             v, last, before = volts[i, j], last_volts[r, j], previous_volts[r, j]
             excess = last - free_volts
             # the last reading, between two "nothing seen" ones: in an empty view it is noise
+            # (comparisons with NaN, before the first readings, are False)
             if before <= free_volts + 1e-9 and v <= free_volts + 1e-9 and excess <= band:
                 flicker[r, slot, j] = excess if excess >= 0.0 else 0.0
             else:
                 flicker[r, slot, j] = np.nan
-            # the first two readings, the robot still at rest: a change is noise
+            # the first two readings, the robot still at rest: a change is noise (of pairs with
+            # one reading at V0, 1/3 do not change, 2/3 change by |n|: E[change^2] = 2/3 sigma^2)
             pair = False
             if not (math.isnan(v) or math.isnan(last)):
                 low, high = (v, last) if v < last else (last, v)
