@@ -79,7 +79,6 @@ detector):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -87,6 +86,8 @@ import numpy as np
 from numba import njit
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
+from .avoidance_velocity import _project as _project_kernel
+from .avoidance_velocity import safe_stage
 
 # An empty view reads V0 + max(0, n) volts, n ~ N(0, sigma^2) (clipped at "nothing seen", V0):
 # the 75th percentile of its excess over V0 is sigma * Phi^-1(3/4) (the median would be 0).
@@ -223,84 +224,6 @@ def retreat_velocity(directions: np.ndarray, gaps: np.ndarray, stop_gap: float,
     return gain * intrusion.max(axis=1, keepdims=True) * push
 
 
-def _project(queries: np.ndarray, directions: np.ndarray, limits: np.ndarray,
-             out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Exact projection of each robot's query velocities onto its polygon of safe velocities.
-
-    Robot i's safe set is ``{v : v . u_m <= b_m}`` (``directions[i, m]``, ``limits[i, m]``,
-    every ``b_m >= 0``, so it holds ``v = 0``). A query that is safe is returned as it is;
-    otherwise the polygon is built by clipping a square that holds every candidate (the
-    projection is no longer than the query, the polygon holds 0) with each half-plane that
-    reaches into it (Sutherland-Hodgman; a convex polygon gains at most one vertex a cut),
-    and the nearest point of its boundary is returned. No iteration, no final rescaling.
-    """
-    n, m = limits.shape
-    q = queries.shape[1]
-    cap = m + 5
-    xs = np.empty(cap)
-    ys = np.empty(cap)
-    nx = np.empty(cap)
-    ny = np.empty(cap)
-    for i in range(n):
-        reach = 0.0
-        for k in range(q):
-            reach = max(reach, math.hypot(queries[i, k, 0], queries[i, k, 1]))
-        half = 2.0 * reach + 1e-3
-        count = -1  # the polygon is built at the first query that is not safe
-        for k in range(q):
-            dx, dy = queries[i, k, 0], queries[i, k, 1]
-            safe = True
-            for j in range(m):
-                if directions[i, j, 0] * dx + directions[i, j, 1] * dy > limits[i, j]:
-                    safe = False
-                    break
-            if safe:
-                out[i, k, 0], out[i, k, 1] = dx, dy
-                continue
-            if count < 0:
-                xs[0], ys[0], xs[1], ys[1] = -half, -half, half, -half
-                xs[2], ys[2], xs[3], ys[3] = half, half, -half, half
-                count = 4
-                for j in range(m):
-                    ux, uy, b = directions[i, j, 0], directions[i, j, 1], limits[i, j]
-                    if not b < 1.5 * half:  # inf, or too far to cut the square
-                        continue
-                    kept = 0
-                    for v in range(count):
-                        w = v + 1 if v + 1 < count else 0
-                        sp = ux * xs[v] + uy * ys[v] - b
-                        sq = ux * xs[w] + uy * ys[w] - b
-                        if sp <= 0.0:
-                            nx[kept], ny[kept] = xs[v], ys[v]
-                            kept += 1
-                        if (sp <= 0.0) != (sq <= 0.0):
-                            t = sp / (sp - sq)
-                            nx[kept] = xs[v] + t * (xs[w] - xs[v])
-                            ny[kept] = ys[v] + t * (ys[w] - ys[v])
-                            kept += 1
-                    for v in range(kept):
-                        xs[v], ys[v] = nx[v], ny[v]
-                    count = kept
-                    if count == 0:
-                        break
-            best, bx, by = np.inf, 0.0, 0.0
-            for v in range(count):
-                w = v + 1 if v + 1 < count else 0
-                ex, ey = xs[w] - xs[v], ys[w] - ys[v]
-                length2 = ex * ex + ey * ey
-                t = 0.0
-                if length2 > 0.0:
-                    t = min(1.0, max(0.0, ((dx - xs[v]) * ex + (dy - ys[v]) * ey) / length2))
-                px, py = xs[v] + t * ex, ys[v] + t * ey
-                d2 = (px - dx) ** 2 + (py - dy) ** 2
-                if d2 < best:
-                    best, bx, by = d2, px, py
-            out[i, k, 0], out[i, k, 1] = bx, by
-
-
-_project_kernel = njit(cache=True, nogil=True)(_project)
-
-
 def _refute(points: np.ndarray, origins: np.ndarray, cos: np.ndarray, sin: np.ndarray,
             reach: np.ndarray, radius: np.ndarray, width: float, margin: float,
             out: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -379,7 +302,7 @@ def project_velocity(velocity: np.ndarray, directions: np.ndarray,
     allowed speeds toward them (``inf`` for unused slots; negative ones are taken as 0, so
     that standing still is always safe). Each point is taken as a surface facing the robot
     (a hit tells no more): conservative where a box's corner hides between two rays. Exact
-    (see :func:`_project`).
+    (see :func:`~.avoidance_velocity._project`).
     """
     v = np.asarray(velocity, dtype=np.float64)
     queries = np.ascontiguousarray(v[:, None, :] if v.ndim == 2 else v)
@@ -837,141 +760,23 @@ class ObstacleAvoidance:
         if not cfg.enabled or idx.size == 0:
             return desired.copy()
         n = idx.size
-        rows = np.arange(n)
-        directions = c.directions
-        speed = np.linalg.norm(desired, axis=1)
-        unit = desired / np.maximum(speed, 1e-9)[:, None]
-        comfort = self._level_limits(c, None)
-        tight = self._level_limits(c, unit)
-        # backing off what is measured inside the gap to keep (not inferred corners: they may
-        # not be there); a reading at the minimum range may be at the body, for all it tells
-        measured = np.where(c.inferred | c.neighbour, np.inf, np.where(c.hard, 0.0, c.gaps))
-        retreat = np.concatenate([
-            retreat_velocity(directions, measured, cfg.stop_gap, cfg.retreat_gain),
-            retreat_velocity(directions, measured, cfg.tight_gap, cfg.retreat_gain)])
-        both = project_velocity(np.concatenate([desired, desired]) + retreat,
-                                np.concatenate([directions, directions]),
-                                np.concatenate([comfort, tight]))
-        moving = speed > 1e-3
-        progress_comfort = np.einsum("nj,nj->n", both[:n], unit)
-        progress_tight = np.einsum("nj,nj->n", both[n:], unit)
-        squeeze = moving & self._in_passage(c, unit) & (
-            progress_comfort < cfg.blocked_ratio * speed) & (
-            progress_tight > progress_comfort + 0.05 * speed)
-        v = np.where(squeeze[:, None], both[n:], both[:n])
-        progress = np.where(squeeze, progress_tight, progress_comfort)
-
-        nearest = np.argmin(c.gaps, axis=1)
-        min_gap = c.gaps[rows, nearest]
-        blocked = moving & (progress < cfg.blocked_ratio * speed) & (min_gap < cfg.follow_range)
-        # a new blocked episode picks the side that turns toward the desired direction, round
-        # the nearest obstacle ahead
-        ahead = np.einsum("nmj,nj->nm", directions, unit) > 0.0
-        blocking = np.argmin(np.where(ahead, c.gaps, np.inf), axis=1)
-        blocking = np.where(ahead[rows, blocking], blocking, nearest)
-        normal = directions[rows, blocking]
-        left = np.column_stack([-normal[:, 1], normal[:, 0]])
-        lean = np.einsum("nj,nj->n", left, unit)
-        starting = blocked & (time > self.follow_until[idx])
-        side = np.where(np.abs(lean) > 0.2, np.sign(lean), cfg.default_side)
-        self.side[idx] = np.where(starting, side, self.side[idx])
-        self.follow_until[idx] = np.where(blocked, time + cfg.follow_hold, self.follow_until[idx])
-        following = (time <= self.follow_until[idx]) & (min_gap < cfg.follow_range)
-        wall = directions[rows, nearest]
-        tangent = self.side[idx, None] * np.column_stack([-wall[:, 1], wall[:, 0]])
-
-        # the nearest neighbour, and whether it is in the way this robot wants to go
-        nb_gaps = np.where(c.neighbour, c.gaps, np.inf)
-        nb = np.argmin(nb_gaps, axis=1)
-        toward = directions[rows, nb]
-        in_the_way = (nb_gaps[rows, nb] < cfg.yield_range) & (
-            np.einsum("nj,nj->n", toward, unit) > 0.3)
-        away = -toward + 0.5 * np.column_stack([toward[:, 1], -toward[:, 0]])  # back and right
-        away /= np.linalg.norm(away, axis=1)[:, None]
-        # round an obstacle no faster than the robot could stop short of the nearest point;
-        # keeping stop_gap where that leaves a way, closely (the tight level) where not
-        follow_speed = np.clip(braking_limit(min_gap, cfg.tight_gap, cfg.brake_accel,
-                                             cfg.reaction_time), 0.05, cfg.follow_speed)
-        follow_query = v + follow_speed[:, None] * tangent
-        off_wall = follow_speed[:, None] * (0.5 * tangent - wall)  # back off, still rounding
-        moves = project_velocity(
-            np.concatenate([follow_query, follow_query, cfg.follow_speed * away,
-                            cfg.follow_speed * away, off_wall]),
-            np.concatenate([directions] * 5),
-            np.concatenate([comfort, self._level_limits(c, tangent), comfort,
-                            self._level_limits(c, away), comfort])).reshape(5, n, 2)
-        follow_moves = (np.linalg.norm(moves[0], axis=1) >= 0.25 * speed) | ~self._in_passage(
-            c, tangent)
-        follow = np.where(follow_moves[:, None], moves[0], moves[1])
-        away_moves = (np.linalg.norm(moves[2], axis=1) >= 0.25 * cfg.follow_speed) | (
-            ~self._in_passage(c, away))
-        backing = np.where(away_moves[:, None], moves[2], moves[3])
-        v = np.where(following[:, None], follow, v)
-        # the boundary runs into a dead end (a concave corner): follow it the other way, at
-        # most once every turn_back_after seconds
-        dead_end = following & (np.linalg.norm(follow, axis=1) < 0.25 * np.minimum(
-            speed, follow_speed))
-        # in the open the first dead end of a side is taken for a convex corner come too close
-        # (touching it, the points round it leave no way along it): the robot backs off the
-        # boundary, still rounding it, and follows on; a second dead end turns it back
-        open_end = dead_end & ~self._in_passage(c, tangent)
-        new_end = dead_end & ~self.dead_end[idx]
-        self.dead_ends[idx] = np.where(following, self.dead_ends[idx] + new_end, 0)
-        backing_off = open_end & (self.dead_ends[idx] <= 1)
-        v = np.where(backing_off[:, None], moves[4], v)
-        turn_back = dead_end & ~backing_off & (time - self.turned_back[idx] > cfg.turn_back_after)
-        self.side[idx] = np.where(turn_back, -self.side[idx], self.side[idx])
-        self.turned_back[idx] = np.where(turn_back, time, self.turned_back[idx])
-        self.dead_ends[idx] = np.where(turn_back, 0, self.dead_ends[idx])
-        self.dead_end[idx] = dead_end
-        # head-on in a passage where going round is blocked too: the tie-break picks the one
-        # that yields
-        stuck = dead_end & self._in_passage(c, unit)
-        gives_way = np.where(np.abs(toward[:, 0]) >= np.abs(toward[:, 1]), toward[:, 0] > 0,
-                             toward[:, 1] > 0)
-        yielding = time <= self.yield_until[idx]
-        renew = in_the_way & ((stuck & gives_way & moving) | yielding)
-        self.yield_until[idx] = np.where(renew, time + cfg.yield_hold, self.yield_until[idx])
-        yielding = time <= self.yield_until[idx]
-        v = np.where(yielding[:, None], backing, v)
-        # nothing safe comes near what the search asks: the robot should look round (the rays
-        # then sweep the gaps between them, and inferred corners that are not there are dropped)
-        self.stuck[idx] = moving & (np.linalg.norm(v, axis=1) < 0.25 * speed) & (
-            min_gap < cfg.follow_range)
-        self.blocked[idx] = blocked
-        self.squeezing[idx] = squeeze
-        self.min_gap[idx] = min_gap
+        f = np.float64
+        rows = np.asarray(idx, dtype=np.int64)
+        clock = np.ascontiguousarray(np.broadcast_to(np.asarray(time, dtype=f), (n,)))
+        a_tau = cfg.brake_accel * cfg.reaction_time
+        params = (cfg.stop_gap, cfg.tight_gap, cfg.creep_speed, cfg.neighbour_share,
+                  cfg.beside_cosine, cfg.passage_gap, a_tau, a_tau**2, 2.0 * cfg.brake_accel,
+                  cfg.retreat_gain, cfg.blocked_ratio, cfg.follow_range, cfg.follow_hold,
+                  cfg.default_side, cfg.yield_range, cfg.follow_speed, cfg.yield_hold,
+                  cfg.turn_back_after)
+        v = np.empty((n, 2))
+        # the whole stage per robot, compiled (avoidance_velocity.safe_stage): the two levels,
+        # the retreat, the projections, the tight level, following, dead ends, yielding
+        safe_stage(rows, np.ascontiguousarray(c.directions, f), np.ascontiguousarray(c.gaps, f),
+                   np.ascontiguousarray(c.inferred, np.bool_),
+                   np.ascontiguousarray(c.neighbour, np.bool_),
+                   np.ascontiguousarray(c.hard, np.bool_), np.ascontiguousarray(desired, f),
+                   clock, self.side, self.follow_until, self.yield_until, self.turned_back,
+                   self.dead_end, self.dead_ends, self.stuck, self.blocked, self.squeezing,
+                   self.min_gap, tuple(float(x) for x in params), v)
         return v
-
-    def _in_passage(self, c: Constraints, heading_for: np.ndarray) -> np.ndarray:
-        """(N,) bool: measured obstacles beside the way along ``heading_for`` (N, 2) on both
-        sides, within ``passage_gap``: a passage, where the tight level may be used."""
-        cfg = self.config
-        toward = np.einsum("nmj,nj->nm", c.directions, heading_for)
-        cross = (heading_for[:, None, 0] * c.directions[..., 1]
-                 - heading_for[:, None, 1] * c.directions[..., 0])
-        close = (toward < cfg.beside_cosine) & (c.gaps < cfg.passage_gap) & ~c.inferred
-        return (close & (cross > 0.0)).any(axis=1) & (close & (cross < 0.0)).any(axis=1)
-
-    def _level_limits(self, c: Constraints, heading_for: np.ndarray | None) -> np.ndarray:
-        """(N, M) allowed speeds toward the points: keeping ``stop_gap`` from everything
-        (``heading_for`` None), or on the tight level for motion along ``heading_for``
-        (N, 2) unit vectors: things beside the way (or behind) may be passed at ``tight_gap``,
-        what lies ahead is still stopped ``stop_gap`` short of.
-
-        A reading at the minimum range may be at the body: no approach to it at all, unless
-        it lies beside the way on the tight level (then where it reads). On the tight level an
-        inferred corner allows ``creep_speed`` toward it at least.
-        """
-        cfg = self.config
-        if heading_for is None:
-            beside = np.zeros(c.gaps.shape, dtype=bool)
-        else:
-            beside = np.einsum("nmj,nj->nm", c.directions, heading_for) < cfg.beside_cosine
-        limits = c.limits(np.where(beside, cfg.tight_gap, cfg.stop_gap), cfg.brake_accel,
-                          cfg.reaction_time, cfg.neighbour_share)
-        if heading_for is not None:
-            # an inferred corner is a guess: on the tight level it slows the robot to a creep
-            # (a real one is then seen and measured) but never stops it
-            limits = np.where(c.inferred, np.maximum(limits, cfg.creep_speed), limits)
-        return np.where(c.hard & ~beside, 0.0, limits)
