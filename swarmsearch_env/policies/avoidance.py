@@ -49,8 +49,9 @@ the boundary runs into a dead end (a concave corner). Head-on with a neighbour i
 passage too narrow to go round, the robot whose neighbour lies toward +x (+y
 when the neighbour is more above or below than beside it) yields: it backs away
 and to its right. Nothing safe near what the search asks (*stuck*): the policy
-turns the robot on the spot, so that its rays sweep the gaps between them. All
-vectorised over robots and points.
+turns the robot on the spot, so that its rays sweep the gaps between them. The
+obstacle points are found vectorised over robots and points; the safe velocity is
+then computed robot by robot, compiled (:mod:`.avoidance_velocity`).
 
 IR noise. The IR sensors are analog: their noise is in volts, and through the
 flat far end of the characteristic a little of it is a large distance error.
