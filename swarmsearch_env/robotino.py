@@ -191,7 +191,9 @@ def make_params(preset: str = "robotino2", overrides: Mapping[str, float] | None
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown robot preset {preset!r}; known: {sorted(PRESETS)}")
-    overrides = dict(overrides or {})
+    if not overrides:
+        return PRESETS[preset]  # frozen and checked when built: no copy needed
+    overrides = dict(overrides)
     names = {f.name for f in dataclasses.fields(RobotinoParams)}
     unknown = sorted(set(overrides) - names)
     if unknown:

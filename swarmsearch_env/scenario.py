@@ -23,6 +23,7 @@ warns about single robots that cannot reach it.
 from __future__ import annotations
 
 import difflib
+import functools
 import importlib.resources
 import math
 import os
@@ -499,12 +500,28 @@ def _check_world(s: Scenario, source: str) -> list[np.ndarray]:
     return polys
 
 
+def _start_clearance(robots: Sequence[RobotSpec], polys: Sequence[np.ndarray]) -> np.ndarray:
+    """(N, K) distance (m) of each robot's start position from each obstacle polygon (0 on or
+    inside it); NaN for a robot whose pose is not numbers (its own check reports it)."""
+    xy = np.full((len(robots), 2), np.nan)
+    for i, robot in enumerate(robots):
+        try:
+            xy[i] = float(robot.pose[0]), float(robot.pose[1])
+        except (TypeError, ValueError, IndexError):
+            pass
+    out = np.empty((len(robots), len(polys)))
+    for j, v in enumerate(polys):
+        out[:, j] = _points_polygon_distance(xy, v)
+    return out
+
+
 def _check_robots(s: Scenario, source: str, polys: list[np.ndarray]) -> None:
     if not s.robots:
         raise _error(source, "robots", s.robots, "a scenario needs at least 1 robot")
     xmin, xmax, ymin, ymax = s.arena.bounds()
     r = s.robot_radius
     seen: dict[str, int] = {}
+    clearance: np.ndarray | None = None
     for i, robot in enumerate(s.robots):
         path = f"robots[{i}]"
         if not isinstance(robot, RobotSpec):
@@ -550,8 +567,10 @@ def _check_robots(s: Scenario, source: str, polys: list[np.ndarray]) -> None:
                 robot.pose,
                 f"robot disc (radius {r} m) not inside the arena",
             )
-        for j, v in enumerate(polys):
-            if _point_polygon_distance((x, y), v) < r - _EPS:
+        if clearance is None:  # every robot against every obstacle at once, at the first
+            clearance = _start_clearance(s.robots, polys)
+        for j in range(len(polys)):
+            if clearance[i, j] < r - _EPS:
                 raise _error(
                     source,
                     f"{path}.pose",
@@ -763,6 +782,40 @@ def _flood(free: np.ndarray, seed: np.ndarray) -> np.ndarray:
         count = new
 
 
+_REACHED_CACHE: dict[tuple[Any, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _reached_cells(
+    arena: Arena, polys: Sequence[np.ndarray], radius: float, target: np.ndarray,
+    target_radius: float, cell: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(reached (H, W) bool, x (W,), y (H,)): the free cells from which a robot of ``radius``
+    reaches the target, and the cell centres.
+
+    The grid depends on the arena, obstacles, radius and target, not on the robots' poses,
+    so it is kept for the last few geometries: a sweep validates one arena with thousands of
+    random layouts, each a flood fill otherwise. The arrays are read-only.
+    """
+    key = (arena.bounds(), tuple((v.shape, v.tobytes()) for v in polys), radius,
+           tuple(target.tolist()), target_radius, cell)
+    if key in _REACHED_CACHE:
+        return _REACHED_CACHE[key]
+    free, x, y = _free_cells(arena, polys, radius, cell)
+    # found: a robot centre within target_radius of the target
+    goal = np.zeros_like(free)
+    i0, i1, j0, j1 = _window(x, y, target, target_radius)
+    goal[i0:i1, j0:j1] = (
+        np.hypot(x[None, j0:j1] - target[0], y[i0:i1, None] - target[1]) <= target_radius
+    )
+    reached = _flood(free, goal)
+    for a in (reached, x, y):
+        a.flags.writeable = False
+    if len(_REACHED_CACHE) >= 16:
+        _REACHED_CACHE.pop(next(iter(_REACHED_CACHE)))
+    _REACHED_CACHE[key] = (reached, x, y)
+    return reached, x, y
+
+
 def _robot_radii(s: Scenario) -> np.ndarray:
     """(N,) the body radius (m) of each robot, as simulated: its preset and overrides."""
     radii = []
@@ -782,14 +835,8 @@ def _reachable(
     ok = np.zeros(len(s.robots), dtype=bool)
     target = np.asarray(s.field.target, dtype=np.float64)
     for radius in np.unique(radii):
-        free, x, y = _free_cells(s.arena, polys, float(radius), cell)
-        # found: a robot centre within target_radius of the target
-        goal = np.zeros_like(free)
-        i0, i1, j0, j1 = _window(x, y, target, s.target_radius)
-        goal[i0:i1, j0:j1] = (
-            np.hypot(x[None, j0:j1] - target[0], y[i0:i1, None] - target[1]) <= s.target_radius
-        )
-        reached = _flood(free, goal)
+        reached, x, y = _reached_cells(s.arena, polys, float(radius), target,
+                                       float(s.target_radius), cell)
         for i in np.flatnonzero(radii == radius):
             # the free cells within 1.5 cells of the start: a robot that touches an obstacle
             # (allowed) may sit on a blocked cell but can move off it
@@ -1676,8 +1723,15 @@ def get_scenario(name: str) -> Scenario:
             f"unknown scenario {name!r}; {_suggest(name, known)}known scenarios: "
             f"{', '.join(known)} (or give the path of a .yaml file)"
         )
+    return _shipped_scenario(name)
+
+
+@functools.lru_cache(maxsize=64)
+def _shipped_scenario(name: str) -> Scenario:
+    """A shipped scenario, parsed and validated once per process (Scenarios are frozen)."""
     source = f"{_PACKAGE}/scenarios/{name}.yaml"
-    return _from_yaml_text(resource.read_text(encoding="utf-8"), source)
+    return _from_yaml_text(_scenario_dir().joinpath(f"{name}.yaml").read_text(encoding="utf-8"),
+                           source)
 
 
 # ---------------------------------------------------------------------- fault specs

@@ -540,12 +540,14 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     return row
 
 
-def run_job(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def run_job(tasks: Sequence[Mapping[str, Any]], arenas: int | None = None
+            ) -> list[dict[str, Any]]:
     """Run the episodes of one job and return their rows, in order (see :func:`make_jobs`).
 
     A job of one task is :func:`run_task`. A job of several (episodes of one cell, seeds
-    apart, with a hand-written policy) runs them side by side, one arena each, on one
-    :class:`~swarmsearch_env.core.SwarmCore`, the policy acting on arrays
+    apart, with a hand-written policy) runs them side by side, ``arenas`` at a time, on one
+    :class:`~swarmsearch_env.core.SwarmCore`, an arena that ends taking the next episode,
+    the policy acting on arrays
     (:func:`~swarmsearch_env.experiments.run_batched_episodes`). Each episode is seeded as
     :func:`run_task` seeds it, and its row is that of :func:`run_task` to the rounding of
     its arena's place in the shared pymunk Space (bit for bit for the job's first episode).
@@ -553,6 +555,7 @@ def run_job(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
     Args:
         tasks: the tasks of one job (episodes of one cell, as :func:`make_jobs` groups them).
+        arenas: the episodes side by side (default: all of the job's).
 
     Returns:
         One row per task, in the order of ``tasks``.
@@ -567,7 +570,8 @@ def run_job(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         params = dict(first["policy_params"])
         preset = params.pop("preset", None)
         metrics = run_batched_episodes(
-            first["policy"], [int(t["params"]["seed"]) for t in tasks], n_arenas=len(tasks),
+            first["policy"], [int(t["params"]["seed"]) for t in tasks],
+            n_arenas=min(len(tasks), arenas or len(tasks)),
             preset=preset, policy_params=params, scenarios=scenarios,
             config=task_env_config(first))
     except Exception:  # the episodes again, alone: each error gets its own row
@@ -588,13 +592,23 @@ def _batchable(params: Mapping[str, Any]) -> bool:
     return params["policy"] in POLICIES and not plumbing
 
 
-def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[str, Any]]]:
-    """The tasks grouped into jobs of up to ``arenas`` episodes of one cell (same parameters
-    but the seed), in the order of their first task; ``arenas`` 1: one job per task.
+JOB_ROUNDS = 4  # a job holds up to this many arenas' worth of episodes
+
+
+def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int,
+              workers: int = 1) -> list[list[dict[str, Any]]]:
+    """The tasks grouped into jobs of episodes of one cell (same parameters but the seed), in
+    the order of their first task; ``arenas`` 1: one job per task.
+
+    A job runs ``arenas`` episodes at a time, an arena that ends taking the next (see
+    :func:`run_job`), so that few arenas idle while the last episodes finish. It holds a
+    cell's share for one of ``workers``, at least ``arenas`` and at most
+    ``JOB_ROUNDS * arenas`` episodes: a killed sweep reruns at most that many.
 
     Args:
         tasks: the tasks to run (of :meth:`SweepSpec.tasks`).
-        arenas: the most episodes in one job.
+        arenas: the episodes side by side in one job.
+        workers: the processes or CPUs the jobs are shared among.
 
     Returns:
         The jobs, each a list of tasks.
@@ -605,8 +619,10 @@ def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[st
     for task in tasks:
         cell = {k: v for k, v in task["params"].items() if k != "seed"}
         cells.setdefault(task_key(cell), []).append(task)
-    jobs = [group[i:i + arenas] for group in cells.values()
-            for i in range(0, len(group), arenas)]
+    jobs = []
+    for group in cells.values():
+        size = min(max(arenas, math.ceil(len(group) / max(1, workers))), JOB_ROUNDS * arenas)
+        jobs += [group[i:i + size] for i in range(0, len(group), size)]
     order = {t["key"]: k for k, t in enumerate(tasks)}
     return sorted(jobs, key=lambda job: order[job[0]["key"]])
 
@@ -870,11 +886,12 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
 
         try:
             if todo:
-                jobs = make_jobs(todo, arenas)
                 if backend == "ray":
-                    _run_ray(jobs, workers, address, on_row)
+                    jobs = make_jobs(todo, arenas, workers or 1)
+                    _run_ray(jobs, workers, address, on_row, arenas)
                 else:
-                    _run_local(jobs, workers or os.cpu_count() or 1, on_row)
+                    local = workers or os.cpu_count() or 1
+                    _run_local(make_jobs(todo, arenas, local), local, on_row, arenas)
         finally:
             bar.close()
         wall = time.perf_counter() - start
@@ -931,15 +948,15 @@ def _error_row(task: Mapping[str, Any], message: str) -> dict[str, Any]:
 
 
 def _run_local(jobs: list[list[dict[str, Any]]], workers: int,
-               on_row: Callable[[dict[str, Any]], None]) -> None:
+               on_row: Callable[[dict[str, Any]], None], arenas: int = 1) -> None:
     """Spawned worker processes; a job whose process dies is retried alone, then recorded."""
     if workers <= 1:
         for job in jobs:
-            for row in run_job(job):
+            for row in run_job(job, arenas):
                 on_row(row)
         return
     with _single_threaded_children():
-        _run_pool(jobs, workers, on_row)
+        _run_pool(jobs, workers, on_row, arenas)
 
 
 @contextlib.contextmanager
@@ -995,7 +1012,7 @@ def _pool(workers: int, context: Any) -> ProcessPoolExecutor:
 
 
 def _run_pool(jobs: list[list[dict[str, Any]]], workers: int,
-              on_row: Callable[[dict[str, Any]], None]) -> None:
+              on_row: Callable[[dict[str, Any]], None], arenas: int = 1) -> None:
     context = multiprocessing.get_context("spawn")
     queue = deque(jobs)
     while queue:
@@ -1008,7 +1025,7 @@ def _run_pool(jobs: list[list[dict[str, Any]]], workers: int,
                 while queue and len(running) < 2 * workers and not broken:
                     job = queue.popleft()
                     try:
-                        running[pool.submit(run_job, job)] = job
+                        running[pool.submit(run_job, job, arenas)] = job
                     except BrokenProcessPool:
                         queue.appendleft(job)
                         broken = True
@@ -1054,7 +1071,7 @@ RAY_MAX_RETRIES = 3  # a task whose worker process or node dies runs again, up t
 
 
 def _run_ray(jobs: list[list[dict[str, Any]]], workers: int | None, address: str | None,
-             on_row: Callable[[dict[str, Any]], None]) -> None:
+             on_row: Callable[[dict[str, Any]], None], arenas: int = 1) -> None:
     """Ray tasks on a running instance, a cluster at ``address``, or a new local instance.
 
     To a cluster the driver ships its own swarmsearch_env (:func:`ray_runtime_env`), so
@@ -1090,7 +1107,7 @@ def _run_ray(jobs: list[list[dict[str, Any]]], workers: int | None, address: str
             slots = max(1, int(workers or ray.cluster_resources().get("CPU", 1)))
             while queue and len(running) < 2 * slots:
                 job = queue.popleft()
-                running[remote.remote(job)] = job
+                running[remote.remote(job, arenas)] = job
             finished, _ = ray.wait(list(running), num_returns=1)
             for ref in finished:
                 job = running.pop(ref)

@@ -586,8 +586,9 @@ def test_a_sweep_on_a_cluster_ships_its_code_and_survives_a_node_lost_mid_sweep(
 
 
 def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> None:
-    """arenas > 1: a cell's episodes share one core; the rows are those of one env per
-    episode (outcomes equal, floats to rounding, the job's first bit for bit), faults and
+    """arenas > 1: a cell's episodes share one core, an arena that ends taking the job's next
+    episode; the rows are those of one env per episode (outcomes equal, floats to rounding,
+    the job's first bit for bit), faults and
     per-seed placements included; a policy that is not hand-written runs alone."""
     d = spec_dict(seeds=5, layout="per_seed", max_time=20.0, fault_window=[0.0, 3.0])
     d["grid"] = {"scenario": "paper-arena", "n_robots": [4, 6], "policy": ["mechanical-pso",
@@ -596,11 +597,16 @@ def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> 
     spec = sweep_spec_from_dict(d)
     from swarmsearch_env.sweeps import make_jobs
 
-    jobs = make_jobs(spec.tasks(), 4)
-    assert sorted(len(j) for j in jobs) == [1, 1, 1, 1, 4, 4, 4, 4]
+    # a job: a cell's share for one worker, at least `arenas`, at most JOB_ROUNDS arenas' worth
+    assert sorted(len(j) for j in make_jobs(spec.tasks(), 4)) == [5, 5, 5, 5]
+    jobs = make_jobs(spec.tasks(), 2, workers=2)
+    assert sorted(len(j) for j in jobs) == [2, 2, 2, 2, 3, 3, 3, 3]
     assert all(len({t["params"]["n_robots"] for t in j}) == 1 for j in jobs)
+    many = sweep_spec_from_dict({**d, "seeds": 100})
+    assert {len(j) for j in make_jobs(many.tasks(), 4, workers=1)} == {16, 4}
     alone = by_key(run_sweep(spec, tmp_path / "a.jsonl", workers=1, progress=False).rows)
-    shared = run_sweep(spec, tmp_path / "b.jsonl", workers=2, progress=False, arenas=4)
+    # jobs of 3 episodes in 2 arenas: an arena that ends takes the job's next episode
+    shared = run_sweep(spec, tmp_path / "b.jsonl", workers=2, progress=False, arenas=2)
     assert shared.errors == 0
     together = by_key(shared.rows)
     assert set(together) == set(alone)

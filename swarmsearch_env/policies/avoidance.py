@@ -206,6 +206,15 @@ def braking_limit(gap: np.ndarray, stop_gap: float, brake_accel: float,
     The speed ``v`` from which the robot, reacting after ``reaction_time`` and
     then braking at ``brake_accel``, stops at ``stop_gap``:
     ``v tau + v^2 / (2 a) = gap - stop_gap``.
+
+    Args:
+        gap: (...) distances from the body surface to the obstacles, m.
+        stop_gap: the gap to stop at, m.
+        brake_accel: the deceleration planned, m/s^2.
+        reaction_time: the delay before braking, s.
+
+    Returns:
+        (...) the allowed speeds toward the obstacles, m/s (0 at or inside ``stop_gap``).
     """
     room = np.maximum(gap - stop_gap, 0.0)
     a_tau = brake_accel * reaction_time
@@ -218,6 +227,15 @@ def retreat_velocity(directions: np.ndarray, gaps: np.ndarray, stop_gap: float,
 
     The nearest intrusion in each direction sets it; opposite intrusions (a
     robot squeezed between two obstacles) cancel, leaving it free to slide out.
+
+    Args:
+        directions: (N, M, 2) unit vectors from each robot toward its obstacle points.
+        gaps: (N, M) their distances from the body surface, m (inf: no point).
+        stop_gap: the gap to keep, m.
+        gain: the back-off speed per metre of intrusion, 1/s.
+
+    Returns:
+        (N, 2) the retreat velocities, m/s (zero where nothing is inside ``stop_gap``).
     """
     intrusion = np.where(np.isfinite(gaps), np.maximum(stop_gap - gaps, 0.0), 0.0)
     weight = intrusion / np.maximum(intrusion.sum(axis=1, keepdims=True), 1e-12)
@@ -304,6 +322,14 @@ def project_velocity(velocity: np.ndarray, directions: np.ndarray,
     that standing still is always safe). Each point is taken as a surface facing the robot
     (a hit tells no more): conservative where a box's corner hides between two rays. Exact
     (see :func:`~.avoidance_velocity._project`).
+
+    Args:
+        velocity: (N, 2) or (N, Q, 2) the velocities asked for, m/s.
+        directions: (N, M, 2) unit vectors toward the obstacle points.
+        limits: (N, M) the allowed speeds toward them, m/s.
+
+    Returns:
+        The safe velocities nearest to ``velocity``, of its shape, m/s.
     """
     v = np.asarray(velocity, dtype=np.float64)
     queries = np.ascontiguousarray(v[:, None, :] if v.ndim == 2 else v)
@@ -347,6 +373,16 @@ class ObstacleAvoidance:
     def __init__(self, config: AvoidanceConfig, n_robots: int, body_radius: np.ndarray,
                  control_dt: float = 0.1,
                  arena_bounds: tuple[float, float, float, float] | None = None) -> None:
+        """The layer of ``n_robots`` robots, with empty memories.
+
+        Args:
+            config: the layer's parameters.
+            n_robots: the robots it serves (of every arena, arena by arena).
+            body_radius: (n_robots,) or one body radius, m.
+            control_dt: the control period, s (sets how many scans the memory holds).
+            arena_bounds: the walls (xmin, xmax, ymin, ymax) that every robot knows, m, or
+                None (no walls known until :meth:`set_bounds`).
+        """
         self.config = config
         self.n = n_robots
         # (xmin, xmax, ymin, ymax) of the arena's walls, which the robots know: two hits on one
@@ -370,15 +406,23 @@ class ObstacleAvoidance:
         self.reset()
 
     def set_bounds(self, rows: np.ndarray, bounds: Any) -> None:
-        """The arena walls (xmin, xmax, ymin, ymax) that robots ``rows`` know: one tuple, or a
-        row per robot ((len(rows), 4))."""
+        """Tell robots ``rows`` the walls of their arena: two hits on one wall are flat.
+
+        Args:
+            rows: the robots' indices.
+            bounds: (xmin, xmax, ymin, ymax), m: one tuple for all, or (len(rows), 4).
+        """
         rows = np.asarray(rows, dtype=int)
         if self.bounds is None:
             self.bounds = np.full((self.n, 4), np.nan)
         self.bounds[rows] = np.broadcast_to(np.asarray(bounds, dtype=float), (rows.size, 4))
 
     def reset(self, rows: np.ndarray | None = None) -> None:
-        """Forget everything (or, with ``rows``, only what those robots remember)."""
+        """Forget everything (or, with ``rows``, only what those robots remember).
+
+        Args:
+            rows: the robots to start afresh, or None for all.
+        """
         if rows is not None:
             keep = np.ones(self.n, dtype=bool)
             keep[np.asarray(rows, dtype=int)] = False
@@ -437,6 +481,13 @@ class ObstacleAvoidance:
         higher; ``noise_prior`` before that. Without noise an empty view reads
         ``V0`` throughout, and an obstacle seen for one step only is rare: the
         estimate is 0 (a glimpse alone does not count).
+
+        Args:
+            idx: (N,) the robots' indices.
+            volts: (N, 9) their sensors' readings now, V.
+
+        Returns:
+            (N, 9) each sensor's noise std, V.
         """
         cfg = self.config
         out = np.empty((idx.size, cfg.n_sensors))
@@ -457,6 +508,13 @@ class ObstacleAvoidance:
         ``trust_sigmas`` above it or when the sensor has had candidates for
         ``confirm_steps`` steps in a row. Call once per control step per
         robot: it advances the noise estimate and the runs.
+
+        Args:
+            idx: (N,) the robots' indices.
+            ir: (N, 9) their IR distances now, m.
+
+        Returns:
+            (candidate, believed): two (N, 9) bool arrays.
         """
         cfg = self.config
         volts = distance_to_volts(ir, self.ir_spec)
@@ -553,6 +611,19 @@ class ObstacleAvoidance:
         it), or, where that leaves no way forward, ``tight_gap``. When neither makes progress
         the robot follows the obstacle boundary; when that is blocked too by a neighbour ahead,
         one of the two yields.
+
+        Args:
+            idx: (N,) the robots' indices (rows of this layer's state).
+            position: (N, 2) their position estimates, arena frame, m.
+            heading: (N,) their headings, rad.
+            ir: (N, 9) their IR distances, m.
+            neighbours: (N, k, 5) the neighbours they are told of, as the observation gives
+                them: dx, dy (m), dvx, dvy (m/s), valid (1.0 or 0.0).
+            desired: (N, 2) the velocities the search asks for, arena frame, m/s.
+            time: the robots' clock, s: one for all, or (N,).
+
+        Returns:
+            (N, 2) the safe velocities, arena frame, m/s.
         """
         cfg = self.config
         c = self._constraints(idx, position, heading, ir, neighbours)
