@@ -121,7 +121,11 @@ class Battery:
         return 1.0 - self.drawn / self.params.energy
 
     def open_circuit_voltage(self) -> np.ndarray:
-        """(N,) V at no load, from the state of charge (clamped at the table's ends)."""
+        """(N,) V at no load, from the state of charge (clamped at the table's ends).
+
+        Returns:
+            (N,) open-circuit voltages, V.
+        """
         return np.interp(self.state_of_charge, self._soc, self._volts)
 
     def _load(self, power: np.ndarray) -> None:

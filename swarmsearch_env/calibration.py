@@ -185,7 +185,12 @@ class Excitation:
         return max(1, int(round(seconds / self.period)))
 
     def commands(self) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """(K, 3) commands, (K,) bool held-out mask, and a label per command."""
+        """(K, 3) commands, (K,) bool held-out mask, and a label per command.
+
+        Returns:
+            (K, 3) float commands vx, vy (m/s), omega (rad/s), body frame, one per
+            ``period``; (K,) bool, True for the held-out part; K labels (str).
+        """
         rows: list[tuple[float, float, float]] = []
         labels: list[str] = []
 
@@ -222,7 +227,12 @@ class Excitation:
         return len(self.commands()[0]) * self.period
 
     def nominal_track(self) -> np.ndarray:
-        """(K + 1, 3) poses of a robot that followed the commands exactly, in its start frame."""
+        """(K + 1, 3) poses of a robot that followed the commands exactly, in its start frame.
+
+        Returns:
+            (K + 1, 3) poses x, y (m), phi (rad), start frame, from the start (zeros)
+            to the end of each command.
+        """
         commands = self.commands()[0]
         pose = np.zeros(3)
         out = [pose.copy()]
@@ -305,6 +315,11 @@ class Recording:
     current: np.ndarray  # (K,) A drawn (power management), NaN where not given
 
     def to_json(self) -> dict[str, Any]:
+        """The recording as JSON-able data (read back by :meth:`from_json`).
+
+        Returns:
+            Field name -> value, the arrays as (nested) lists.
+        """
         return {f.name: (v.tolist() if isinstance(v := getattr(self, f.name), np.ndarray) else v)
                 for f in dataclasses.fields(self)}
 
@@ -612,7 +627,11 @@ class CalibrationResult:
         return {**self.base, **self.values}
 
     def summary(self) -> str:
-        """A few lines for people: the fitted values, what was not identified, the residuals."""
+        """A few lines for people: the fitted values, what was not identified, the residuals.
+
+        Returns:
+            The text, lines joined by newlines (no trailing newline).
+        """
         lines = [f"{'parameter':18s} {'fitted':>11s} {'+- 1 sigma':>11s} {'default':>11s}"]
         for name, value in self.values.items():
             lines.append(f"{name:18s} {value:11.4g} {self.std[name]:11.2g} "

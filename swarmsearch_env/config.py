@@ -206,7 +206,11 @@ class EnvConfig:
         return EnvConfig.build(self, **options)
 
     def as_dict(self) -> dict[str, Any]:
-        """The options as keyword arguments (reward weights stay a RewardWeights)."""
+        """The options as keyword arguments (reward weights stay a RewardWeights).
+
+        Returns:
+            Field name -> value, for every option in :meth:`field_names` order.
+        """
         return {name: getattr(self, name) for name in self.field_names()}
 
 

@@ -723,7 +723,11 @@ class SwarmCore:
 
     def read_ir(self) -> np.ndarray:
         """(A, N, 9) IR distances of every robot, faults applied (real robots: the minimum of
-        their real sensors and the simulated rays, so that they see simulated robots)."""
+        their real sensors and the simulated rays, so that they see simulated robots).
+
+        Returns:
+            (A, N, 9) IR distances, m (sensor 1 forward, then counter-clockwise).
+        """
         world, spec = self.world, self.ir_spec
         rng = self.streams if spec.noise_std_volts > 0 else None
         ir = self.ir.read_arenas(world.poses, world.arena_first, self.geometry,
@@ -739,7 +743,12 @@ class SwarmCore:
         return ir
 
     def read_laser(self) -> np.ndarray | None:
-        """(A, N, B) laser ranges of every robot, or None without the laser option."""
+        """(A, N, B) laser ranges of every robot, or None without the laser option.
+
+        Returns:
+            (A, N, B) laser ranges, m (B beams of the LaserSpec, clipped to its
+            [min_range, max_range]), or None without the laser option.
+        """
         if self.laser is None:
             return None
         world = self.world

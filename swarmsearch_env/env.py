@@ -332,7 +332,11 @@ class SwarmSearchEnv(ParallelEnv):
 
     # ----------------------------------------------------------------- step
     def live_agents(self) -> list[str]:
-        """Agents whose actions count: not terminated, not dropped out (see the module doc)."""
+        """Agents whose actions count: not terminated, not dropped out (see the module doc).
+
+        Returns:
+            Their agent names, in :attr:`agents` order.
+        """
         alive = self.alive
         return [a for a in self.agents if alive[self.agent_index[a]]]
 
@@ -435,23 +439,43 @@ class SwarmSearchEnv(ParallelEnv):
         }
 
     def episode_metrics(self) -> dict[str, Any]:
-        """Per-episode figures: search time, success, energy, collisions, path lengths."""
+        """Per-episode figures: search time, success, energy, collisions, path lengths.
+
+        Returns:
+            The dict of :meth:`~swarmsearch_env.core.SwarmCore.episode_metrics` for this
+            env's arena.
+        """
         return self.core.episode_metrics(0)
 
     def read_ir(self) -> np.ndarray:
-        """(N, 9) IR distances of every robot now, faults applied (draws noise if any)."""
+        """(N, 9) IR distances of every robot now, faults applied (draws noise if any).
+
+        Returns:
+            (N, 9) IR distances, m.
+        """
         return self.core.read_ir()[0]
 
     # ----------------------------------------------------------------- state, render
     def state(self) -> np.ndarray:
-        """(7 N + 3,) float32: every robot's pose, velocity, alive flag; target; time."""
+        """(7 N + 3,) float32: every robot's pose, velocity, alive flag; target; time.
+
+        Returns:
+            (7 N + 3,) float32: the (N, 3) poses x, y (m), phi (rad) and the (N, 3)
+            arena-frame velocities vx, vy (m/s), omega (rad/s), each flattened, the (N,)
+            alive flags (1.0 or 0.0), the target's x, y (m) and the time (s).
+        """
         world = self.world
         parts = [world.poses.ravel(), world.velocities.ravel(), self.alive.astype(float),
                  self.field.target, [self.time]]
         return np.concatenate(parts).astype(np.float32)
 
     def render(self) -> np.ndarray | None:
-        """The frame (H, W, 3) uint8 in "rgb_array" mode; shown in a window in "human"."""
+        """The frame (H, W, 3) uint8 in "rgb_array" mode; shown in a window in "human".
+
+        Returns:
+            (H, W, 3) uint8 RGB frame in "rgb_array" mode; None in "human" mode (the frame
+            is shown) and without a render_mode (with a warning).
+        """
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode")
             return None

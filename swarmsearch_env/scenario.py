@@ -148,7 +148,11 @@ class Arena:
     height: float = 3.0  # m, y in [-height/2, height/2]
 
     def bounds(self) -> tuple[float, float, float, float]:
-        """(xmin, xmax, ymin, ymax) in metres."""
+        """(xmin, xmax, ymin, ymax) in metres.
+
+        Returns:
+            ``(xmin, xmax, ymin, ymax)``, m (the arena is centred on the origin).
+        """
         return (-self.width / 2, self.width / 2, -self.height / 2, self.height / 2)
 
 
@@ -165,7 +169,11 @@ class Box:
         object.__setattr__(self, "size", tuple(self.size))
 
     def vertices(self) -> np.ndarray:
-        """Corners, shape (4, 2), counter-clockwise, float64."""
+        """Corners, shape (4, 2), counter-clockwise, float64.
+
+        Returns:
+            (4, 2) float64 corners x, y, m, arena frame, counter-clockwise.
+        """
         hw, hh = self.size[0] / 2, self.size[1] / 2
         local = np.array([[-hw, -hh], [hw, -hh], [hw, hh], [-hw, hh]], dtype=np.float64)
         c, s = math.cos(self.angle), math.sin(self.angle)
@@ -182,7 +190,11 @@ class Polygon:
         object.__setattr__(self, "vertices_xy", tuple(tuple(v) for v in self.vertices_xy))
 
     def vertices(self) -> np.ndarray:
-        """Vertices, shape (K, 2), counter-clockwise (reversed if given clockwise), float64."""
+        """Vertices, shape (K, 2), counter-clockwise (reversed if given clockwise), float64.
+
+        Returns:
+            (K, 2) float64 vertices x, y, m, arena frame, counter-clockwise.
+        """
         v = np.asarray(self.vertices_xy, dtype=np.float64).reshape(-1, 2)
         return v[::-1].copy() if _signed_area(v) < 0 else v
 
@@ -1697,7 +1709,11 @@ def _scenario_dir() -> Traversable:
 
 
 def list_scenarios() -> list[str]:
-    """Names of the scenarios shipped in swarmsearch_env/scenarios/, sorted."""
+    """Names of the scenarios shipped in swarmsearch_env/scenarios/, sorted.
+
+    Returns:
+        The names (file names without ``.yaml``), sorted.
+    """
     return sorted(
         entry.name[: -len(".yaml")]
         for entry in _scenario_dir().iterdir()

@@ -131,13 +131,23 @@ class SweepSpec:
     out: str | None = None
 
     def cells(self) -> list[dict[str, Any]]:
-        """The grid cells, as dicts of the five grid axes."""
+        """The grid cells, as dicts of the five grid axes.
+
+        Returns:
+            One dict per cell, keys ``scenario``, ``n_robots``, ``policy``, ``fault_kind``
+            and ``fault_fraction`` (the product of the axes, in that nesting order).
+        """
         return [{"scenario": s, "n_robots": n, "policy": p, "fault_kind": k, "fault_fraction": f}
                 for s in self.scenarios for n in self.n_robots for p in self.policies
                 for k in self.fault_kinds for f in self.fault_fractions]
 
     def tasks(self) -> list[dict[str, Any]]:
-        """One JSON-safe task per episode (seed-major, so early rows cover every cell)."""
+        """One JSON-safe task per episode (seed-major, so early rows cover every cell).
+
+        Returns:
+            One dict per (seed, cell): ``{"key": task_key(params), "sweep": name,
+            "params": params}``, params the cell's axes, the seed and the sweep's settings.
+        """
         out = []
         for seed in self.seeds:
             for cell in self.cells():
@@ -158,7 +168,14 @@ class SweepSpec:
 
     def env_config(self) -> EnvConfig:
         """The episodes' :class:`~swarmsearch_env.config.EnvConfig`: ``max_time`` and the
-        ``env_options`` that are its fields (checked, naming the field)."""
+        ``env_options`` that are its fields (checked, naming the field).
+
+        Returns:
+            The checked :class:`~swarmsearch_env.config.EnvConfig`.
+
+        Raises:
+            ValueError: for a bad option value (naming the field).
+        """
         return task_env_config({"max_time": self.max_time, "env_options": self.env_options})
 
 

@@ -505,7 +505,12 @@ class EmulatedFleet:
 
     # ------------------------------------------------------------------ model
     def now(self) -> float:
-        """The watchdog clock (s): simulated time in lockstep, wall time in real time."""
+        """The watchdog clock (s): simulated time in lockstep, wall time in real time.
+
+        Returns:
+            s: the simulated time in lockstep, else the wall-clock seconds since the start
+            or the last reset.
+        """
         if self.lockstep:
             return self.steps * self.control_dt
         return time.monotonic() - self._t0
@@ -529,7 +534,11 @@ class EmulatedFleet:
 
     def clock(self) -> float:
         """The emulator's clock of odometry and scan stamps (s): simulated time in lockstep,
-        the Unix time in real time."""
+        the Unix time in real time.
+
+        Returns:
+            s: the simulated time in lockstep, else the Unix time (``time.time()``).
+        """
         return self.steps * self.control_dt if self.lockstep else time.time()
 
     def step(self, steps: int = 1) -> float:
@@ -1668,7 +1677,15 @@ class EmulatorProcess:
         self.stop()
 
     def start(self) -> EmulatorProcess:
-        """Start the child and wait for one ready line per robot; RuntimeError if it fails."""
+        """Start the child and wait for one ready line per robot; RuntimeError if it fails.
+
+        Returns:
+            This EmulatorProcess, its :attr:`urls` filled in (robot name -> base URL).
+
+        Raises:
+            RuntimeError: the child did not report every robot ready within
+                ``ready_timeout`` (it is stopped; the message holds its output).
+        """
         root = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)

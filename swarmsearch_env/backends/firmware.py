@@ -80,7 +80,12 @@ class FirmwareInfo:
         default=_SERVICES)
 
     def services_reply(self) -> list[dict[str, Any]]:
-        """``/data/services``: the groups with their services."""
+        """``/data/services``: the groups with their services.
+
+        Returns:
+            One dict per group, ``{"name": group, "_children": [...]}``, a child per
+            service (``id``, ``name``, ``activation``, ``active``, ``load``, ``sub``).
+        """
         reply, next_id = [], 1
         for group, services in self.services:
             children = []

@@ -335,7 +335,11 @@ class RealRobotProxy:
         self._wake.set()
 
     def reading(self) -> RobotReading:
-        """The latest good measurement (arena-frame pose); ``age`` counts from its arrival."""
+        """The latest good measurement (arena-frame pose); ``age`` counts from its arrival.
+
+        Returns:
+            A :class:`RobotReading` (copies: pose, velocity, IR, bumper, stamp, seq, age).
+        """
         with self._lock:
             return RobotReading(
                 pose=self._pose.copy(),
@@ -389,7 +393,11 @@ class RealRobotProxy:
             return self._battery_low is not None
 
     def battery_off_reason(self) -> str | None:
-        """If the robot reported batteryLow: why its silence now means an empty battery."""
+        """If the robot reported batteryLow: why its silence now means an empty battery.
+
+        Returns:
+            The reason, a sentence, or None if the robot has not reported batteryLow.
+        """
         with self._lock:
             return self._battery_off_reason("") if self._battery_low else None
 
@@ -479,11 +487,26 @@ class RealRobotProxy:
 
     # ------------------------------------------------------------------ round trips
     def sync(self) -> bool:
-        """Lockstep: send the command and poll once, in the caller's thread; True if all good."""
+        """Lockstep: send the command and poll once, in the caller's thread; True if all good.
+
+        Returns:
+            True if the robot answered the command and every reply of the poll was good;
+            False otherwise (at once if the proxy has failed).
+
+        Raises:
+            RuntimeError: called from outside the thread of a proxy that runs one.
+        """
         return self.push() and self.poll()
 
     def push(self) -> bool:
-        """Send the current command once (zero if it expired); True if the robot answered."""
+        """Send the current command once (zero if it expired); True if the robot answered.
+
+        Returns:
+            True if the robot answered; False if it did not, or the proxy has failed.
+
+        Raises:
+            RuntimeError: called from outside the thread of a proxy that runs one.
+        """
         if self._thread is not None and threading.current_thread() is not self._thread:
             raise RuntimeError(f"{self.name}: push/poll/sync are for a proxy without a thread")
         if self.failed:
@@ -502,7 +525,14 @@ class RealRobotProxy:
             return False
 
     def poll(self) -> bool:
-        """Read pose, velocity, IR and bumper once; True if every reply was good."""
+        """Read pose, velocity, IR and bumper once; True if every reply was good.
+
+        Returns:
+            True if every reply was good; False otherwise, or if the proxy has failed.
+
+        Raises:
+            RuntimeError: called from outside the thread of a proxy that runs one.
+        """
         if self._thread is not None and threading.current_thread() is not self._thread:
             raise RuntimeError(f"{self.name}: push/poll/sync are for a proxy without a thread")
         if self.failed:

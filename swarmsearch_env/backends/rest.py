@@ -316,7 +316,16 @@ class RobotinoClient:
         self._send("POST", "/data/omnidrive", command)  # the reply body is not used
 
     def odometry(self) -> Odometry:
-        """The odometry: pose in the odometry frame, body-frame velocity, seq, receipt stamp."""
+        """The odometry: pose in the odometry frame, body-frame velocity, seq, receipt stamp.
+
+        Returns:
+            An :class:`Odometry`: x, y (m), phi (rad), vx, vy (m/s), omega (rad/s), seq,
+            stamp (``time.monotonic()``, s) and robot_time (s, or None).
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, stamp = self._call("GET", "/data/odometry")
         if not isinstance(value, list) or len(value) != 7:
             raise MalformedReply(f"/data/odometry: expected an array of 7 numbers, got {value!r}")
@@ -331,7 +340,15 @@ class RobotinoClient:
         return Odometry(x, y, phi, vx, vy, omega, int(round(seconds * 1000.0)), stamp, seconds)
 
     def distances(self) -> np.ndarray:
-        """The 9 IR distances (9,) in metres, converted from volts if so configured."""
+        """The 9 IR distances (9,) in metres, converted from volts if so configured.
+
+        Returns:
+            (9,) IR distances, m.
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, _ = self._call("GET", "/data/distancesensorarray")
         readings = np.array(_numbers(value, 9, "/data/distancesensorarray"))
         if self.distance_units == "volts":
@@ -339,7 +356,15 @@ class RobotinoClient:
         return readings
 
     def bumper(self) -> bool:
-        """True while the bumper strip is pressed."""
+        """True while the bumper strip is pressed.
+
+        Returns:
+            True while the bumper strip is pressed.
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, _ = self._call("GET", "/data/bumper")
         state = _mapping(value, "/data/bumper").get("value")
         if not isinstance(state, bool):
@@ -347,7 +372,15 @@ class RobotinoClient:
         return state
 
     def power(self) -> dict[str, Any]:
-        """The power management object (voltage, current, batteryLow, ...) as the robot gives it."""
+        """The power management object (voltage, current, batteryLow, ...) as the robot gives it.
+
+        Returns:
+            The reply's JSON object, as given (its ``batteryLow`` checked to be a bool).
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, _ = self._call("GET", "/data/powermanagement")
         power = _mapping(value, "/data/powermanagement")
         if not isinstance(power.get("batteryLow"), bool):
@@ -355,7 +388,16 @@ class RobotinoClient:
         return power
 
     def battery(self) -> PowerState:
-        """The battery state of ``/data/powermanagement`` (see :class:`PowerState`)."""
+        """The battery state of ``/data/powermanagement`` (see :class:`PowerState`).
+
+        Returns:
+            A :class:`PowerState`: voltage (V), current (A, NaN if not given), battery_low,
+            shutdown_counter, battery_type, ext_power and stamp (s).
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, stamp = self._call("GET", "/data/powermanagement")
         power = _mapping(value, "/data/powermanagement")
         low = power.get("batteryLow")
@@ -379,7 +421,16 @@ class RobotinoClient:
         )
 
     def pose(self) -> LocalisationPose:
-        """The localisation pose (``/data/pose``, port 8154 on a real robot) in the map frame."""
+        """The localisation pose (``/data/pose``, port 8154 on a real robot) in the map frame.
+
+        Returns:
+            A :class:`LocalisationPose`: x, y (m), phi (rad), map frame, their error
+            estimates errx, erry (m), errphi (rad) (NaN if not given), seq and stamp (s).
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, stamp = self._call("GET", "/data/pose", pose=True)
         pose = _mapping(value, "/data/pose")
         missing = [key for key in ("x", "y", "phi", "seq") if key not in pose]
@@ -447,7 +498,16 @@ class RobotinoClient:
         return robots
 
     def emulator_truth(self) -> dict[str, float]:
-        """The emulated robot's true arena pose and global velocity (``GET /emulator/truth``)."""
+        """The emulated robot's true arena pose and global velocity (``GET /emulator/truth``).
+
+        Returns:
+            ``{"x": m, "y": m, "phi": rad, "vx": m/s, "vy": m/s, "omega": rad/s,
+            "time": s}``, as the emulator replies (every value a finite float).
+
+        Raises:
+            RobotinoError: the request failed (:class:`RobotUnreachable`,
+                :class:`MalformedReply`, :class:`RequestRejected`).
+        """
         value, _ = self._call("GET", "/emulator/truth")
         truth = _mapping(value, "/emulator/truth")
         return {key: _finite(v, f"/emulator/truth.{key}") for key, v in truth.items()}

@@ -712,7 +712,11 @@ class WaypointPolicy(SwarmPolicy):
 
     def reference_positions(self) -> np.ndarray:
         """(A N, 2) the point of the computed trajectory each robot is tracking now (arena
-        frame)."""
+        frame).
+
+        Returns:
+            (A N, 2) reference positions, m, arena frame.
+        """
         phase = (self.arena_steps[self.arena_of] - 1) % self.steps_per_iteration + 1
         fraction = np.minimum(1.0, phase * self.control_dt / self.period)
         return self.segment_start + self.segment_velocity * fraction[:, None] * self.period
