@@ -612,20 +612,19 @@ def _batchable(params: Mapping[str, Any]) -> bool:
 JOB_ROUNDS = 4  # a job holds up to this many arenas' worth of episodes
 
 
-def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int,
-              workers: int = 1) -> list[list[dict[str, Any]]]:
+def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[str, Any]]]:
     """The tasks grouped into jobs of episodes of one cell (same parameters but the seed), in
     the order of their first task; ``arenas`` 1: one job per task.
 
     A job runs ``arenas`` episodes at a time, an arena that ends taking the next (see
-    :func:`run_job`), so that few arenas idle while the last episodes finish. It holds a
-    cell's share for one of ``workers``, at least ``arenas`` and at most
-    ``JOB_ROUNDS * arenas`` episodes: a killed sweep reruns at most that many.
+    :func:`run_job`), so that few arenas idle while the last episodes finish; it holds up
+    to ``JOB_ROUNDS * arenas`` episodes (a killed sweep reruns at most that many). The
+    jobs do not depend on the number of workers, so neither do the rows: an episode runs
+    in the same arena of the same job whatever runs the jobs.
 
     Args:
         tasks: the tasks to run (of :meth:`SweepSpec.tasks`).
         arenas: the episodes side by side in one job.
-        workers: the processes or CPUs the jobs are shared among.
 
     Returns:
         The jobs, each a list of tasks.
@@ -636,10 +635,9 @@ def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int,
     for task in tasks:
         cell = {k: v for k, v in task["params"].items() if k != "seed"}
         cells.setdefault(task_key(cell), []).append(task)
-    jobs = []
-    for group in cells.values():
-        size = min(max(arenas, math.ceil(len(group) / max(1, workers))), JOB_ROUNDS * arenas)
-        jobs += [group[i:i + size] for i in range(0, len(group), size)]
+    size = JOB_ROUNDS * arenas
+    jobs = [group[i:i + size] for group in cells.values()
+            for i in range(0, len(group), size)]
     order = {t["key"]: k for k, t in enumerate(tasks)}
     return sorted(jobs, key=lambda job: order[job[0]["key"]])
 
@@ -903,12 +901,11 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
 
         try:
             if todo:
+                jobs = make_jobs(todo, arenas)
                 if backend == "ray":
-                    jobs = make_jobs(todo, arenas, workers or 1)
                     _run_ray(jobs, workers, address, on_row, arenas)
                 else:
-                    local = workers or os.cpu_count() or 1
-                    _run_local(make_jobs(todo, arenas, local), local, on_row, arenas)
+                    _run_local(jobs, workers or os.cpu_count() or 1, on_row, arenas)
         finally:
             bar.close()
         wall = time.perf_counter() - start

@@ -588,8 +588,8 @@ def test_a_sweep_on_a_cluster_ships_its_code_and_survives_a_node_lost_mid_sweep(
 def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> None:
     """arenas > 1: a cell's episodes share one core, an arena that ends taking the job's next
     episode; the rows are those of one env per episode (outcomes equal, floats to rounding,
-    the job's first bit for bit), faults and
-    per-seed placements included; a policy that is not hand-written runs alone."""
+    the job's first bit for bit) whatever the workers, faults and per-seed placements
+    included; a policy that is not hand-written runs alone."""
     d = spec_dict(seeds=5, layout="per_seed", max_time=20.0, fault_window=[0.0, 3.0])
     d["grid"] = {"scenario": "paper-arena", "n_robots": [4, 6], "policy": ["mechanical-pso",
                                                                           STILL],
@@ -597,18 +597,24 @@ def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> 
     spec = sweep_spec_from_dict(d)
     from swarmsearch_env.sweeps import make_jobs
 
-    # a job: a cell's share for one worker, at least `arenas`, at most JOB_ROUNDS arenas' worth
+    # a job: up to JOB_ROUNDS arenas' worth of a cell's episodes, whatever the workers
     assert sorted(len(j) for j in make_jobs(spec.tasks(), 4)) == [5, 5, 5, 5]
-    jobs = make_jobs(spec.tasks(), 2, workers=2)
-    assert sorted(len(j) for j in jobs) == [2, 2, 2, 2, 3, 3, 3, 3]
-    assert all(len({t["params"]["n_robots"] for t in j}) == 1 for j in jobs)
     many = sweep_spec_from_dict({**d, "seeds": 100})
-    assert {len(j) for j in make_jobs(many.tasks(), 4, workers=1)} == {16, 4}
+    assert {len(j) for j in make_jobs(many.tasks(), 4)} == {16, 4}
+    jobs = make_jobs(spec.tasks(), 2)
+    assert sorted(len(j) for j in jobs) == [5, 5, 5, 5]
+    assert all(len({t["params"]["n_robots"] for t in j}) == 1 for j in jobs)
     alone = by_key(run_sweep(spec, tmp_path / "a.jsonl", workers=1, progress=False).rows)
-    # jobs of 3 episodes in 2 arenas: an arena that ends takes the job's next episode
+    # jobs of 5 episodes in 2 arenas: an arena that ends takes the job's next episode
     shared = run_sweep(spec, tmp_path / "b.jsonl", workers=2, progress=False, arenas=2)
     assert shared.errors == 0
     together = by_key(shared.rows)
+    # the same jobs whatever the workers: the same rows, bit for bit
+    one_worker = by_key(run_sweep(spec, tmp_path / "d.jsonl", workers=1, progress=False,
+                                  arenas=2).rows)
+    for key, row in one_worker.items():
+        assert {k: v for k, v in row.items() if k != "wall_time"} == {
+            k: v for k, v in together[key].items() if k != "wall_time"}
     assert set(together) == set(alone)
     first_seeds = {j[0]["key"] for j in jobs}
     for key, row in alone.items():
