@@ -10,8 +10,11 @@ kernels, and where a reader finds the same computation written with arrays:
 - :func:`nearest_neighbours_numpy`: ``comms.nearest_neighbours``;
 - :func:`read_arenas_numpy`, :func:`scan_numpy`: the IR and laser ray kernel
   (``sensors._cast_arenas``) by one numpy cast per arena;
-- :func:`flat_reference`, :func:`refuted_reference`: the avoidance layer's flat-surface
-  and refutation kernels.
+- :func:`flat_reference`, :func:`refuted_reference`: the flat-surface test and the
+  refutation of inferred points in the avoidance layer's compiled scan
+  (``avoidance_points._flat_pair`` and ``_through``), for ``tests/reference_avoidance.py``
+  (the numpy layer, which ``tests/test_avoidance_compiled.py`` and
+  ``tests/test_avoidance_points.py`` compare with the compiled one).
 """
 
 from __future__ import annotations
@@ -170,7 +173,9 @@ def scan_numpy(self: LaserScanner, poses: np.ndarray, first: np.ndarray,
 def flat_reference(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
                    along: np.ndarray, length: np.ndarray, extension: float,
                    tolerance: float) -> np.ndarray:
-    """The numpy original of :func:`_flat`: (N, S) bool."""
+    """(N, S) bool: a seen point of ``known`` (N, K, 2) lies within ``tolerance`` of the line of
+    segment k (from ``start`` along the unit ``along``, ``length`` long), more than
+    ``extension`` beyond either end (the numpy of ``avoidance_points._flat_pair``)."""
     rel = known[:, None, :, :] - start[:, :, None, :]  # (N, S, K, 2)
     s = np.einsum("nkmj,nkj->nkm", rel, along)
     off = np.abs(rel[..., 0] * along[:, :, None, 1] - rel[..., 1] * along[:, :, None, 0])

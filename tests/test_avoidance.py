@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reference import flat_reference, refuted_reference
 
 import swarmsearch_env
 from swarmsearch_env.policies import MotionConfig, SwarmPolicy, make_policy, project_velocity
@@ -96,50 +95,6 @@ def test_the_projection_is_the_nearest_safe_velocity() -> None:
         got = project_velocity(d[None], u[None], b[None])[0]
         assert np.all(u @ got <= np.maximum(b, 0.0) + 1e-9)
         np.testing.assert_allclose(got, reference_projection(d, u, b), atol=1e-9)
-
-
-def test_the_compiled_refutation_is_the_numpy_one() -> None:
-    """Rays passing near points, at the thresholds too (points on rays, at the ends)."""
-    from swarmsearch_env.policies.avoidance import AvoidanceConfig, ObstacleAvoidance
-
-    rng = np.random.default_rng(2)
-    avoid = ObstacleAvoidance(AvoidanceConfig(), 6, np.full(6, RADIUS))
-    origins = rng.uniform(-1.0, 1.0, (6, 90, 2))
-    angles = rng.uniform(-np.pi, np.pi, (6, 90))
-    reach = rng.uniform(0.0, 0.5, (6, 90))
-    along = rng.uniform(0.0, 0.6, (6, 40, 1))
-    ray = rng.integers(90, size=(6, 40))
-    rows = np.arange(6)[:, None]
-    e = np.stack([np.cos(angles[rows, ray]), np.sin(angles[rows, ray])], axis=-1)
-    off = rng.choice([0.0, 0.005, 0.0099, 0.02], size=(6, 40, 1))
-    points = origins[rows, ray] + along * e + off * e[..., ::-1] * [1, -1]
-    points = np.concatenate([points, rng.uniform(-1.0, 1.0, (6, 140, 2))], axis=1)
-    radius = np.full(6, RADIUS)
-    got = avoid._refuted(points, origins, angles, reach, radius)
-    want = refuted_reference(avoid, points, origins, angles, reach, radius)
-    np.testing.assert_array_equal(got, want)
-    assert want.any() and not want.all()
-
-
-def test_the_compiled_flat_surface_test_is_the_numpy_one() -> None:
-    from swarmsearch_env.policies.avoidance import flat_segments
-
-    rng = np.random.default_rng(3)
-    start = rng.uniform(-1.0, 1.0, (5, 9, 2))
-    angle = rng.uniform(-np.pi, np.pi, (5, 9))
-    along = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-    length = rng.uniform(0.0, 0.3, (5, 9))
-    # points on the segments' lines (some beyond the ends), a little off them, and anywhere
-    t = rng.uniform(-0.2, 0.5, (5, 9, 6, 1))
-    off = rng.choice([0.0, 0.01, 0.0149, 0.03], size=(5, 9, 6, 1))
-    normal = along[:, :, None, ::-1] * [1, -1]
-    on = start[:, :, None] + t * along[:, :, None] + off * normal
-    known = np.concatenate([on.reshape(5, -1, 2), rng.uniform(-1.0, 1.0, (5, 40, 2))], axis=1)
-    seen = rng.random(known.shape[:2]) < 0.8
-    got = flat_segments(known, seen, start, along, length, 0.03, 0.015)
-    want = flat_reference(known, seen, start, along, length, 0.03, 0.015)
-    np.testing.assert_array_equal(got, want)
-    assert want.any() and not want.all()
 
 
 def test_a_safe_velocity_is_kept_exactly_and_squeezed_ones_slide() -> None:

@@ -84,15 +84,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
-from .avoidance_points import CLIPPED_EXCESS_Q75, noise_kernel, obstacle_points_kernel, scan_kernel
+from .avoidance_points import noise_kernel, obstacle_points_kernel, scan_kernel
 from .avoidance_velocity import _project as _project_kernel
 from .avoidance_velocity import safe_stage
-
-# the 75th percentile of an empty view's clipped excess voltage, in noise stds
-_CLIPPED_EXCESS_Q75 = CLIPPED_EXCESS_Q75
 
 
 @dataclass(frozen=True)
@@ -166,39 +162,6 @@ class AvoidanceConfig:
             raise ValueError("need noise_time, noise_band, noise_update > 0, noise_prior >= 0")
 
 
-def nan_quantile(values: np.ndarray, q: float, axis: int) -> tuple[np.ndarray, np.ndarray]:
-    """The ``q`` quantile (interpolated) of the finite entries along ``axis``, and their count.
-
-    Vectorised (``np.nanquantile`` loops over the slices in Python); 0 where a
-    slice has no finite entry.
-    """
-    finite = np.isfinite(values)
-    count = finite.sum(axis=axis)
-    ordered = np.moveaxis(np.sort(np.where(finite, values, np.inf), axis=axis), axis, -1)
-    pos = q * np.maximum(count - 1, 0)
-    lo = np.floor(pos).astype(int)
-    hi = np.minimum(lo + 1, np.maximum(count - 1, 0))
-    some = count > 0
-    a = np.where(some, np.take_along_axis(ordered, lo[..., None], axis=-1)[..., 0], 0.0)
-    b = np.where(some, np.take_along_axis(ordered, hi[..., None], axis=-1)[..., 0], 0.0)
-    return a + (pos - lo) * (b - a), count
-
-
-def clipped_noise_std(samples: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
-    """Noise std (V) from excess voltages ``max(0, n)`` (NaN: no sample) along ``axis``; count.
-
-    Robust and efficient: the 75th percentile (``_CLIPPED_EXCESS_Q75`` std) sets
-    a cap of 4 std, which leaves out glimpses of real obstacles; the rms of the
-    samples under it (``E[max(0, n)^2] = sigma^2 / 2``) is the estimate. 0 where
-    most samples are 0 (no noise).
-    """
-    q75, count = nan_quantile(samples, 0.75, axis=axis)
-    cap = 4.0 * q75 / _CLIPPED_EXCESS_Q75
-    kept = np.isfinite(samples) & (samples <= np.expand_dims(cap, axis))
-    square = np.sum(np.where(kept, samples, 0.0) ** 2, axis=axis)
-    return np.sqrt(2.0 * square / np.maximum(kept.sum(axis=axis), 1)), count
-
-
 def braking_limit(gap: np.ndarray, stop_gap: float, brake_accel: float,
                   reaction_time: float) -> np.ndarray:
     """Largest allowed speed toward an obstacle at ``gap``, zero inside ``stop_gap``.
@@ -243,75 +206,6 @@ def retreat_velocity(directions: np.ndarray, gaps: np.ndarray, stop_gap: float,
     return gain * intrusion.max(axis=1, keepdims=True) * push
 
 
-def _refute(points: np.ndarray, origins: np.ndarray, cos: np.ndarray, sin: np.ndarray,
-            reach: np.ndarray, radius: np.ndarray, width: float, margin: float,
-            out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``out[i, p]``: a ray of robot i (from ``origins[i, r]`` along ``(cos, sin)[i, r]``,
-    free from ``radius[i]`` to ``reach[i, r] - margin``) passed within ``width`` of
-    ``points[i, p]``. The loops of ``refuted_reference`` (tests/reference.py), in the
-    same floating-point operations, without its (N, P, R, 2) temporaries."""
-    n, m = points.shape[0], points.shape[1]
-    rays = origins.shape[1]
-    for i in range(n):
-        for k in range(m):
-            hit = False
-            for j in range(rays):
-                w0 = points[i, k, 0] - origins[i, j, 0]
-                w1 = points[i, k, 1] - origins[i, j, 1]
-                along = w0 * cos[i, j] + w1 * sin[i, j]
-                if along > radius[i] and along < reach[i, j] - margin:
-                    if abs(w0 * sin[i, j] - w1 * cos[i, j]) < width:
-                        hit = True
-                        break
-            out[i, k] = hit
-
-
-_refute_kernel = njit(cache=True, nogil=True)(_refute)
-
-
-def _flat(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray, along: np.ndarray,
-          length: np.ndarray, extension: float, tolerance: float,
-          out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``out[i, k]``: a seen point of ``known[i]`` lies within ``tolerance`` of the line of
-    segment k (from ``start[i, k]`` along the unit ``along[i, k]``, ``length[i, k]`` long),
-    more than ``extension`` beyond either end: the flat-surface test of the points between
-    rays (the layer's own is :func:`.avoidance_points._flat_pair`), in the same floating-point
-    operations as ``flat_reference`` (tests/reference.py, numpy), without its (N, 9, K, 2)
-    temporaries."""
-    n, segments = start.shape[0], start.shape[1]
-    m = known.shape[1]
-    for i in range(n):
-        for k in range(segments):
-            flat = False
-            for j in range(m):
-                if not known_seen[i, j]:
-                    continue
-                r0 = known[i, j, 0] - start[i, k, 0]
-                r1 = known[i, j, 1] - start[i, k, 1]
-                s = r0 * along[i, k, 0] + r1 * along[i, k, 1]
-                if s < -extension or s > length[i, k] + extension:
-                    if abs(r0 * along[i, k, 1] - r1 * along[i, k, 0]) < tolerance:
-                        flat = True
-                        break
-            out[i, k] = flat
-
-
-_flat_kernel = njit(cache=True, nogil=True)(_flat)
-
-
-def flat_segments(known: np.ndarray, known_seen: np.ndarray, start: np.ndarray,
-                  along: np.ndarray, length: np.ndarray, extension: float,
-                  tolerance: float) -> np.ndarray:
-    """(N, S) bool: segment k of robot i continues a flat surface of its known points (see
-    :func:`_flat`); compiled where numba is."""
-    f = np.float64
-    out = np.empty(start.shape[:2], dtype=np.bool_)
-    _flat_kernel(np.ascontiguousarray(known, f), np.ascontiguousarray(known_seen, np.bool_),
-                 np.ascontiguousarray(start, f), np.ascontiguousarray(along, f),
-                 np.ascontiguousarray(length, f), float(extension), float(tolerance), out)
-    return out
-
-
 def project_velocity(velocity: np.ndarray, directions: np.ndarray,
                      limits: np.ndarray) -> np.ndarray:
     """The safe velocity nearest to ``velocity``: its projection onto ``{v : v . u_m <= b_m}``.
@@ -351,20 +245,6 @@ class Constraints:
     inferred: np.ndarray  # (N, M) bool, inferred between two rays, not measured
     neighbour: np.ndarray  # (N, M) bool, a neighbour robot (gap: between the two bodies)
     hard: np.ndarray  # (N, M) bool, a reading at the sensor's minimum range: no approach
-
-    def limits(self, stop_gap: np.ndarray | float, brake_accel: float, reaction_time: float,
-               neighbour_share: float) -> np.ndarray:
-        """(N, M) allowed speeds toward the points for a robot that must stop at ``stop_gap``.
-
-        An inferred point (a corner that may hide between two rays) forbids approaching it
-        but never demands a retreat: it is taken at ``stop_gap`` or farther; a neighbour
-        brakes too, so this robot closes only its share. A hard point is taken where it
-        reads (the caller decides how far to trust it).
-        """
-        gaps = np.where(self.inferred, np.maximum(self.gaps, stop_gap), self.gaps)
-        room = np.where(self.neighbour, neighbour_share, 1.0) * np.maximum(gaps - stop_gap, 0.0)
-        limits = braking_limit(room, 0.0, brake_accel, reaction_time)
-        return np.where(np.isfinite(gaps), limits, np.inf)
 
 
 class ObstacleAvoidance:
@@ -472,8 +352,8 @@ class ObstacleAvoidance:
         excess voltage over "nothing seen" (``V0``) of the readings (at most
         ``noise_band`` above it) that a sensor had between two ``V0`` readings
         gives the std of Gaussian voltage noise on an empty view (clipped at
-        ``V0``; :func:`clipped_noise_std`): from all the robot's sensors together
-        (the sensors are alike; many samples, a precise estimate), or from the
+        ``V0``; robust, :func:`.avoidance_points._estimate`): from all the robot's
+        sensors together (the sensors are alike; many samples, a precise estimate), or from the
         sensor's own samples where that is higher (a sensor noisier than the
         others, as with a sensor fault) and it has ``noise_min_samples``. With
         fewer than ``noise_min_samples`` in all, their plain rms, or the rms
@@ -535,23 +415,6 @@ class ObstacleAvoidance:
         self.run[idx] = run
         believed = candidate & ((sigma <= 0) | (ir < trust) | (run >= cfg.confirm_steps))
         return candidate, believed
-
-    def _refuted(self, points: np.ndarray, origins: np.ndarray, angles: np.ndarray,
-                 reach: np.ndarray, radius: np.ndarray) -> np.ndarray:
-        """(N, P) bool: a ray (from ``origins`` (N, R, 2) at ``angles`` (N, R), free from the
-        body surface to ``reach`` (N, R) from its origin) passed through points (N, P, 2).
-
-        Compiled (:func:`_refute`); ``refuted_reference`` in tests/reference.py is the numpy
-        original."""
-        cfg = self.config
-        out = np.empty(points.shape[:2], dtype=np.bool_)
-        f = np.float64
-        _refute_kernel(np.ascontiguousarray(points, f), np.ascontiguousarray(origins, f),
-                       np.ascontiguousarray(np.cos(angles), f),
-                       np.ascontiguousarray(np.sin(angles), f),
-                       np.ascontiguousarray(reach, f), np.ascontiguousarray(radius, f),
-                       float(cfg.refute_width), float(cfg.refute_margin), out)
-        return out
 
     def _constraints(self, idx: np.ndarray, position: np.ndarray, heading: np.ndarray,
                      ir: np.ndarray, neighbours: np.ndarray) -> Constraints:

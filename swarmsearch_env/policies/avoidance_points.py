@@ -104,7 +104,8 @@ obstacle_points_kernel = njit(cache=True, nogil=True)(_obstacle_points)
 def _through(x: float, y: float, ox: float, oy: float, c: float, s: float, reach: float,
              radius: float, width: float, margin: float) -> bool:  # pragma: no cover - compiled
     """A ray from ``(ox, oy)`` along ``(c, s)``, free from ``radius`` to ``reach - margin``,
-    passed within ``width`` of ``(x, y)`` (the test of :func:`_refute`)."""
+    passed within ``width`` of ``(x, y)``: the refutation of an inferred point (in numpy,
+    ``refuted_reference`` in tests/reference.py)."""
     w0 = x - ox
     w1 = y - oy
     along = w0 * c + w1 * s
@@ -184,7 +185,8 @@ def _flat_pair(r: int, ax: float, ay: float, bx: float, by: float, al0: float, a
                extension: float) -> bool:  # pragma: no cover - compiled
     """The segment from hit ``a`` to hit ``b`` (unit ``al``, ``length`` long) continues a flat
     surface: a known hit (this scan's, the memory's) within ``tolerance`` of its line, more
-    than ``extension`` beyond either end (:func:`_flat`), or both hits on one arena wall."""
+    than ``extension`` beyond either end (in numpy, ``flat_reference`` in tests/reference.py),
+    or both hits on one arena wall."""
     t = points.shape[1]
     k = hits.shape[0]
     for m in range(k * (t + 1)):
@@ -444,8 +446,9 @@ def _pairwise_sum(a: np.ndarray, n: int) -> float:  # pragma: no cover - compile
 @njit(cache=True, nogil=True)
 def _clip_cap(values: np.ndarray,
               buf: np.ndarray) -> tuple[float, int]:  # pragma: no cover - compiled
-    """The cap of :func:`~.avoidance.clipped_noise_std` (4 std from the interpolated 75th
-    percentile of the finite ``values``, as ``nan_quantile``) and their count."""
+    """The cap of the robust noise std (4 std from the interpolated 75th percentile of the
+    finite ``values``; ``clipped_noise_std`` and ``nan_quantile`` of
+    tests/reference_avoidance.py in numpy) and their count."""
     count = 0
     for v in values:
         if math.isfinite(v):
@@ -466,7 +469,9 @@ def _estimate(samples: np.ndarray, start: float, prior: float, min_samples: int,
               buf: np.ndarray, squares: np.ndarray,
               out: np.ndarray) -> None:  # pragma: no cover - compiled
     """The noise estimate of one robot: into ``out`` (9,) its sensors' noise std,
-    V, from its ``samples`` (T, 9) now: :func:`~.avoidance.clipped_noise_std` of each sensor's
+    V, from its ``samples`` (T, 9) now: the robust std of the clipped excess voltages
+    (``clipped_noise_std`` of tests/reference_avoidance.py: the rms of the samples under a cap
+    of 4 std from their 75th percentile, :func:`_clip_cap`) of each sensor's
     (summed along T in order, as numpy adds a strided axis) and of all together (summed
     pairwise, as numpy adds a contiguous axis), or the early rms (``start``: from the first
     two readings, NaN: none)."""
