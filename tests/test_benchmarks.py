@@ -52,3 +52,13 @@ def test_the_sweep_baseline_runs_the_code_it_is_given(tmp_path: Path) -> None:
                              "--baseline", str(tmp_path)], capture_output=True, text=True,
                             check=False)
     assert result.returncode == 2 and "no swarmsearch_env package" in result.stderr
+
+
+def test_the_arena_equivalence_check_compares_every_metric() -> None:
+    check = load("arena_equivalence")
+    assert check.differences({"a": 1.0, "b": [1, "x"]}, {"a": 1.5, "b": [1, "x"]}) == [0.5]
+    assert check.differences({"a": True}, {"a": False}) == [float("inf")]
+    assert check.differences({"a": 1.0}, {"b": 1.0}) == [float("inf")]
+    result = check.compare("paper-arena", "mechanical-pso", [0, 1, 2], 2, 3.0)
+    assert result["episodes"] == 3
+    assert result["episodes_differing"] <= 3 and result["largest_difference"] < 1e-6
