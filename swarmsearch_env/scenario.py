@@ -514,16 +514,20 @@ def _check_world(s: Scenario, source: str) -> list[np.ndarray]:
 
 def _start_clearance(robots: Sequence[RobotSpec], polys: Sequence[np.ndarray]) -> np.ndarray:
     """(N, K) distance (m) of each robot's start position from each obstacle polygon (0 on or
-    inside it); NaN for a robot whose pose is not numbers (its own check reports it)."""
+    inside it); NaN for an entry that is not a robot with a finite position (its own check,
+    which comes first, reports it)."""
     xy = np.full((len(robots), 2), np.nan)
     for i, robot in enumerate(robots):
         try:
-            xy[i] = float(robot.pose[0]), float(robot.pose[1])
-        except (TypeError, ValueError, IndexError):
-            pass
-    out = np.empty((len(robots), len(polys)))
+            x, y = float(robot.pose[0]), float(robot.pose[1])
+        except (AttributeError, TypeError, ValueError, IndexError):
+            continue
+        if math.isfinite(x) and math.isfinite(y):
+            xy[i] = x, y
+    out = np.full((len(robots), len(polys)), np.nan)
+    known = ~np.isnan(xy[:, 0])
     for j, v in enumerate(polys):
-        out[:, j] = _points_polygon_distance(xy, v)
+        out[known, j] = _points_polygon_distance(xy[known], v)
     return out
 
 

@@ -576,9 +576,15 @@ def run_job(tasks: Sequence[Mapping[str, Any]], arenas: int | None = None
 
     Returns:
         One row per task, in the order of ``tasks``.
+
+    Raises:
+        ValueError: for ``arenas`` below 1.
     """
     from .experiments import run_batched_episodes
 
+    if arenas is not None and (isinstance(arenas, bool) or not isinstance(arenas, int)
+                               or arenas < 1):
+        raise ValueError(f"arenas must be None or an integer >= 1, got {arenas!r}")
     if len(tasks) == 1 or not _batchable(tasks[0]["params"]):
         return [run_task(task) for task in tasks]
     first = tasks[0]["params"]
@@ -618,9 +624,11 @@ def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[st
 
     A job runs ``arenas`` episodes at a time, an arena that ends taking the next (see
     :func:`run_job`), so that few arenas idle while the last episodes finish; it holds up
-    to ``JOB_ROUNDS * arenas`` episodes (a killed sweep reruns at most that many). The
-    jobs do not depend on the number of workers, so neither do the rows: an episode runs
-    in the same arena of the same job whatever runs the jobs.
+    to ``JOB_ROUNDS * arenas`` episodes (a killed sweep reruns the running jobs whole). A
+    cell whose episodes cannot share a core (a learned or imported policy) gets a job per
+    episode. The jobs do not depend on the number of workers, so neither do the rows: an
+    episode runs in the same arena of the same job whatever runs the jobs. A sweep with
+    fewer jobs than workers leaves workers idle: lower ``arenas`` for small sweeps.
 
     Args:
         tasks: the tasks to run (of :meth:`SweepSpec.tasks`).
@@ -636,8 +644,12 @@ def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[st
         cell = {k: v for k, v in task["params"].items() if k != "seed"}
         cells.setdefault(task_key(cell), []).append(task)
     size = JOB_ROUNDS * arenas
-    jobs = [group[i:i + size] for group in cells.values()
-            for i in range(0, len(group), size)]
+    jobs: list[list[dict[str, Any]]] = []
+    for group in cells.values():
+        if _batchable(group[0]["params"]):
+            jobs += [group[i:i + size] for i in range(0, len(group), size)]
+        else:  # learned or imported policies run one env per episode: a job each
+            jobs += [[task] for task in group]
     order = {t["key"]: k for k, t in enumerate(tasks)}
     return sorted(jobs, key=lambda job: order[job[0]["key"]])
 
@@ -894,6 +906,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
 
         def on_row(row: dict[str, Any]) -> None:
             nonlocal errors
+            if row.get("key") in done:  # an episode of a partly done job, run again
+                return
             results.append(row)
             errors += row.get("status") != "ok"
             bar.update(1)
@@ -901,7 +915,11 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
 
         try:
             if todo:
-                jobs = make_jobs(todo, arenas)
+                # the jobs of the whole sweep, so that a resumed sweep runs each episode in
+                # the arena and job it had: a partly done job runs whole, writing only the
+                # rows it lacked (the same rows as an uninterrupted sweep)
+                jobs = [job for job in make_jobs(tasks, arenas)
+                        if any(t["key"] not in done for t in job)]
                 if backend == "ray":
                     _run_ray(jobs, workers, address, on_row, arenas)
                 else:

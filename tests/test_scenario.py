@@ -703,3 +703,27 @@ def test_laser_section_is_read_strictly_naming_the_field() -> None:
         data["laser"] = bad
         with pytest.raises(ScenarioError, match=said):
             scenario_from_dict(data, "lab.yaml")
+
+
+def test_a_bad_robot_entry_is_named_before_any_geometry_is_computed() -> None:
+    import dataclasses
+    import warnings
+
+    base = get_scenario("paper-arena")
+    infinite = dataclasses.replace(base.robots[1], pose=(math.inf, 0.0, 0.0))
+    for robots, field in (((base.robots[0], "x"), r"robots\[1\]"),
+                          ((base.robots[0], infinite), r"robots\[1\]\.pose")):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no numpy warning comes before the error
+            with pytest.raises(ScenarioError, match=field):
+                validate(dataclasses.replace(base, robots=robots))
+
+
+def test_a_shipped_scenario_is_read_once_and_a_file_each_time(tmp_path: Path) -> None:
+    assert get_scenario("paper-arena") is get_scenario("paper-arena")  # frozen: shared
+    path = tmp_path / "mine.yaml"
+    data = scenario_to_dict(get_scenario("paper-arena"))
+    path.write_text(yaml.safe_dump({**data, "name": "first"}))
+    assert get_scenario(str(path)).name == "first"
+    path.write_text(yaml.safe_dump({**data, "name": "second"}))
+    assert get_scenario(str(path)).name == "second"

@@ -595,14 +595,15 @@ def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> 
                                                                           STILL],
                  "fault_kind": "dropout", "fault_fraction": [0.5]}
     spec = sweep_spec_from_dict(d)
-    from swarmsearch_env.sweeps import make_jobs
+    from swarmsearch_env.sweeps import make_jobs, run_job
 
-    # a job: up to JOB_ROUNDS arenas' worth of a cell's episodes, whatever the workers
-    assert sorted(len(j) for j in make_jobs(spec.tasks(), 4)) == [5, 5, 5, 5]
+    # a job: up to JOB_ROUNDS arenas' worth of a cell's episodes, whatever the workers; an
+    # imported policy's episodes run one env each, a job each
+    assert sorted(len(j) for j in make_jobs(spec.tasks(), 4)) == [1] * 10 + [5, 5]
     many = sweep_spec_from_dict({**d, "seeds": 100})
-    assert {len(j) for j in make_jobs(many.tasks(), 4)} == {16, 4}
+    assert {len(j) for j in make_jobs(many.tasks(), 4)} == {16, 4, 1}
     jobs = make_jobs(spec.tasks(), 2)
-    assert sorted(len(j) for j in jobs) == [5, 5, 5, 5]
+    assert sorted(len(j) for j in jobs) == [1] * 10 + [5, 5]
     assert all(len({t["params"]["n_robots"] for t in j}) == 1 for j in jobs)
     alone = by_key(run_sweep(spec, tmp_path / "a.jsonl", workers=1, progress=False).rows)
     # jobs of 5 episodes in 2 arenas: an arena that ends takes the job's next episode
@@ -626,5 +627,20 @@ def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> 
                 assert value == pytest.approx(other[name], rel=1e-6, abs=1e-9), name
             elif name not in ("swarmsearch_version", "git_commit"):
                 assert value == other[name], name
+    # resumed with rows missing in the middle of a job: the job runs whole again and only
+    # the missing rows are written, the rows of an uninterrupted sweep
+    lines = (tmp_path / "d.jsonl").read_text().splitlines()
+    mech = [k for k, line in enumerate(lines) if '"mechanical-pso"' in line]
+    kept = [line for k, line in enumerate(lines) if k not in mech[1:3]]
+    (tmp_path / "e.jsonl").write_text("\n".join(kept) + "\n")
+    resumed = run_sweep(spec, tmp_path / "e.jsonl", workers=1, progress=False, arenas=2)
+    assert resumed.ran == 2
+    again = by_key(resumed.rows)
+    assert len(again) == len(one_worker)
+    for key, row in one_worker.items():
+        assert {k: v for k, v in row.items() if k != "wall_time"} == {
+            k: v for k, v in again[key].items() if k != "wall_time"}
     with pytest.raises(ValueError, match="arenas"):
         run_sweep(spec, tmp_path / "c.jsonl", workers=1, progress=False, arenas=0)
+    with pytest.raises(ValueError, match="arenas"):
+        run_job(jobs[0], 0)

@@ -382,6 +382,8 @@ scan_kernel = njit(cache=True, nogil=True)(_scan)
 CLIPPED_EXCESS_Q75 = 0.6745
 
 
+# numpy's pairwise summation, written in both kernel modules on purpose: numba's on-disk
+# cache checks only the kernel's own file, so a helper shared across files would go stale
 @njit(cache=True, nogil=True)
 def _block_sum(a: np.ndarray, start: int, n: int) -> float:  # pragma: no cover - compiled
     """numpy's sum of up to 128 contiguous values ``a[start:start + n]``: 8 accumulators."""

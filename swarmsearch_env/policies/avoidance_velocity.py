@@ -48,6 +48,8 @@ def _argmin(values: np.ndarray) -> int:  # pragma: no cover - compiled
     return at
 
 
+# numpy's pairwise summation, written in both kernel modules on purpose: numba's on-disk
+# cache checks only the kernel's own file, so a helper shared across files would go stale
 @njit(cache=True, nogil=True)
 def _block_sum(a: np.ndarray, start: int, n: int) -> float:  # pragma: no cover - compiled
     """numpy's ``pairwise_sum`` of ``a[start:start + n]``, ``n <= 128``: a plain loop below 8,
