@@ -393,7 +393,7 @@ _CULL_SLACK = 1e-6
 
 
 def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount, offsets,
-                 max_range, min_range, out):  # pragma: no cover - compiled
+                 max_range, min_range, grid_min, out):  # pragma: no cover - compiled
     """Ray distances of every robot of every arena into ``out`` (M, K): the one ray kernel of
     the IR sensors (``IRSensors.read_arenas``) and the laser scanner (``LaserScanner``).
 
@@ -403,8 +403,9 @@ def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount,
     (``poses[j, :2]``, ``radii[j]``) of the other robots j of arena a; the same semantics as
     ``cast_rays`` in ``IRSensors.read``.  Writes max(min(hit, max_range), min_range).  Segments
     and circles out of reach of a robot are culled once per robot, before its K rays (in arenas of
-    more than ``cells.BRUTE_FORCE_MAX`` robots, only the robots binned near it are tested, so
-    the cost grows with N rather than N^2; the same circles in the same order); the
+    more than ``grid_min`` robots, ``cells.BRUTE_FORCE_MAX`` in the package, only the robots
+    binned near it are tested, so the cost grows with N rather than N^2; the same circles in
+    the same order as all pairs, which a huge ``grid_min`` gives); the
     per-ray tests are written without branches (selects), which made the kernel 2.5x faster
     than with early-outs (random branches mispredict).
     """
@@ -433,7 +434,7 @@ def _cast_arenas(poses, arena_first, segments, seg_count, radii, forward, mount,
         # the robots are tested
         x0 = y0 = per_m = r_max = 0.0
         nx = ny = 0
-        if hi - lo > BRUTE_FORCE_MAX:
+        if hi - lo > grid_min:
             reach_min = math.inf
             reach_max = -math.inf
             r_min = math.inf
@@ -718,7 +719,8 @@ class IRSensors:
         poses, first, radii = self._check_arena_args(poses, arena_first, geometry, radii)
         dist = np.empty((self.n_robots, self.spec.n_sensors))
         _arenas_kernel(poses, first, geometry.segments, geometry.count, radii, self._forward,
-                       self.mount_radius, self.offsets, float(self.spec.max_range), 0.0, dist)
+                       self.mount_radius, self.offsets, float(self.spec.max_range), 0.0,
+                       BRUTE_FORCE_MAX, dist)
         return self._finish_reading(dist, rng)
 
     def _check_arena_args(
@@ -832,7 +834,8 @@ class LaserScanner:
         spec = self.spec
         ranges = np.empty((self.n_robots, self.angles.size))
         _arenas_kernel(poses, first, geometry.segments, geometry.count, radii, self._forward,
-                       self._mount, self.angles, float(spec.max_range), 0.0, ranges)
+                       self._mount, self.angles, float(spec.max_range), 0.0, BRUTE_FORCE_MAX,
+                       ranges)
         if rng is not None and spec.noise_std > 0.0:
             ranges += rng.normal(0.0, spec.noise_std, size=ranges.shape)
         return np.clip(ranges, spec.min_range, spec.max_range, out=ranges)

@@ -2,9 +2,7 @@
 is its one-arena view, and an arena's run does not depend on the arenas beside it."""
 
 import dataclasses
-import math
 
-import numba
 import numpy as np
 import pytest
 
@@ -212,35 +210,14 @@ def test_compiled_neighbours_equal_the_numpy_reference() -> None:
     assert not far[..., 4].any(), "out of range is not a neighbour"
 
 
-def _nearest_all_pairs(positions, velocities, present, comm_range, out):  # pragma: no cover
-    """``comms._nearest`` as it was before the grid: every robot against all the others."""
-    n_arenas, n = positions.shape[0], positions.shape[1]
-    k = out.shape[2]
-    distance = np.empty(n)
-    for a in range(n_arenas):
-        for i in range(n):
-            for j in range(n):
-                dx = positions[a, j, 0] - positions[a, i, 0]
-                dy = positions[a, j, 1] - positions[a, i, 1]
-                d = math.sqrt(dx * dx + dy * dy)
-                usable = j != i and present[a, j] and d <= comm_range
-                distance[j] = d if usable else math.inf
-            for m in range(min(k, n - 1)):  # selection: the m-th nearest, ties by index
-                best = -1
-                for j in range(n):
-                    if distance[j] < math.inf and (best < 0 or distance[j] < distance[best]):
-                        best = j
-                if best < 0:
-                    break
-                distance[best] = math.inf
-                out[a, i, m, 0] = positions[a, best, 0] - positions[a, i, 0]
-                out[a, i, m, 1] = positions[a, best, 1] - positions[a, i, 1]
-                out[a, i, m, 2] = velocities[a, best, 0] - velocities[a, i, 0]
-                out[a, i, m, 3] = velocities[a, best, 1] - velocities[a, i, 1]
-                out[a, i, m, 4] = 1.0
+def _nearest_all_pairs_kernel(positions, velocities, present, comm_range, out) -> None:
+    """Every arena searched pair by pair (``comms._nearest_all_pairs``, the kernel the grid
+    search falls back to in small arenas), for the grid's answers to be compared with."""
+    from swarmsearch_env import comms
 
-
-_nearest_all_pairs_kernel = numba.njit(cache=False, nogil=True)(_nearest_all_pairs)
+    distance = np.empty(positions.shape[1])
+    for a in range(positions.shape[0]):
+        comms._nearest_all_pairs(positions, velocities, present, comm_range, out, a, distance)
 
 
 def _crowd(rng: np.random.Generator, n: int, kind: int) -> np.ndarray:

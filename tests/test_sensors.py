@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import math
-
-import numba
 import numpy as np
 import pymunk
 import pytest
 from reference import read_arenas_numpy, scan_numpy
 
 from swarmsearch_env import sensors
+from swarmsearch_env.cells import BRUTE_FORCE_MAX
 from swarmsearch_env.sensors import (
     ArenaGeometry,
     IRSensors,
@@ -564,97 +562,7 @@ def test_read_arenas_rejects_bad_arguments() -> None:
 # ----------------------------------------------------------------------------- grid culling
 
 
-def _cast_arenas_all_pairs(poses, arena_first, segments, seg_count, radii, forward, mount, offsets,
-                 max_range, min_range, out):  # pragma: no cover - compiled
-    """``sensors._cast_arenas`` as it was before the grid: every robot culls all the others."""
-    n_arenas = seg_count.shape[0]
-    n_sensors = offsets.shape[0]
-    cos_off = np.empty(n_sensors)
-    sin_off = np.empty(n_sensors)
-    for k in range(n_sensors):
-        cos_off[k] = math.cos(offsets[k])
-        sin_off[k] = math.sin(offsets[k])
-    n_max = 0
-    for a in range(n_arenas):
-        n_max = max(n_max, arena_first[a + 1] - arena_first[a])
-    near_seg = np.empty((max(segments.shape[1], 1), 4))  # rows [ax, ay, ex, ey] within reach
-    near_circle = np.empty((max(n_max, 1), 3))  # rows [cx, cy, r] within reach
-    for a in range(n_arenas):
-        lo = arena_first[a]
-        hi = arena_first[a + 1]
-        for i in range(lo, hi):
-            c_phi = math.cos(poses[i, 2])
-            s_phi = math.sin(poses[i, 2])
-            px = poses[i, 0] + forward[i] * c_phi  # where the rays start from (before mount)
-            py = poses[i, 1] + forward[i] * s_phi
-            reach = mount[i] + max_range + sensors._CULL_SLACK
-            # the segments within reach (distance from the centre to the closest point); every
-            # segment is written, the count only advances past those within reach
-            n_seg = 0
-            for s in range(seg_count[a]):
-                ax = segments[a, s, 0]
-                ay = segments[a, s, 1]
-                ex = segments[a, s, 2] - ax
-                ey = segments[a, s, 3] - ay
-                rx = px - ax
-                ry = py - ay
-                len2 = ex * ex + ey * ey
-                u = (rx * ex + ry * ey) / len2 if len2 > 0.0 else 0.0
-                u = min(max(u, 0.0), 1.0)
-                gx = rx - u * ex
-                gy = ry - u * ey
-                near_seg[n_seg, 0] = ax
-                near_seg[n_seg, 1] = ay
-                near_seg[n_seg, 2] = ex
-                near_seg[n_seg, 3] = ey
-                n_seg += gx * gx + gy * gy <= reach * reach
-            # the other robots of this arena within reach
-            n_circle = 0
-            for j in range(lo, hi):
-                lim = reach + radii[j]
-                gx = poses[j, 0] - px
-                gy = poses[j, 1] - py
-                near_circle[n_circle, 0] = poses[j, 0]
-                near_circle[n_circle, 1] = poses[j, 1]
-                near_circle[n_circle, 2] = radii[j]
-                n_circle += (gx * gx + gy * gy <= lim * lim) and j != i
-            for k in range(n_sensors):
-                dx = c_phi * cos_off[k] - s_phi * sin_off[k]  # heading phi + offsets[k]
-                dy = s_phi * cos_off[k] + c_phi * sin_off[k]
-                ox = dx * mount[i] + px
-                oy = dy * mount[i] + py
-                best = max_range
-                # circles, b = (o-c).d, q = |o-c|^2 - r^2: a start inside (q <= 0) hits at 0;
-                # else the near root -b - sqrt(b^2 - q) if the line meets the circle ahead
-                for c in range(n_circle):
-                    gx = ox - near_circle[c, 0]
-                    gy = oy - near_circle[c, 1]
-                    r = near_circle[c, 2]
-                    q = gx * gx + gy * gy - r * r
-                    b = gx * dx + gy * dy
-                    h = b * b - q
-                    t = -b - math.sqrt(max(h, 0.0))
-                    inside = q <= 0.0
-                    t = 0.0 if inside else t
-                    hit = inside | ((h >= 0.0) & (t >= 0.0))  # t >= 0 needs b < 0
-                    best = t if (hit & (t < best)) else best
-                # segments: o + t d = a + s e at t = (a-o) x e / (d x e), s = (a-o) x d / (d x e);
-                # parallel (d x e = 0): t and s are inf or NaN, which fail the tests (a miss)
-                for c in range(n_seg):
-                    ex = near_seg[c, 2]
-                    ey = near_seg[c, 3]
-                    inv = 1.0 / (dx * ey - dy * ex)
-                    wx = near_seg[c, 0] - ox
-                    wy = near_seg[c, 1] - oy
-                    t = (wx * ey - wy * ex) * inv
-                    u = (wx * dy - wy * dx) * inv
-                    hit = (t >= 0.0) & (t < best) & (u >= 0.0) & (u <= 1.0)
-                    best = t if hit else best
-                out[i, k] = max(best + 0.0, min_range)  # + 0.0: no -0.0
-
-
-_all_pairs_kernel = numba.njit(cache=False, nogil=True, error_model="numpy")(
-    _cast_arenas_all_pairs)
+ALL_PAIRS = np.iinfo(np.int64).max  # grid_min of the ray kernel that never uses the grid
 
 
 def _grid_scene(rng: np.random.Generator, sizes: list[int], width: float) -> tuple[
@@ -679,7 +587,7 @@ def _grid_scene(rng: np.random.Generator, sizes: list[int], width: float) -> tup
 
 
 def test_grid_culling_equals_all_pairs_kernel() -> None:
-    """The grid-culled ray kernel reads bit for bit what the all-pairs one read."""
+    """The grid-culled ray kernel reads bit for bit what it reads testing all pairs."""
     rng = np.random.default_rng(5)
     for trial in range(6):
         sizes = [0, 5, 33, 40, 300, 600][trial % 2:] if trial < 4 else [600, 1, 350]
@@ -703,8 +611,8 @@ def test_grid_culling_equals_all_pairs_kernel() -> None:
                     offsets, float(max_range), 0.0)
             expected = np.empty((m, offsets.size))
             got = np.empty((m, offsets.size))
-            _all_pairs_kernel(*args, expected)
-            sensors._arenas_kernel(*args, got)
+            sensors._arenas_kernel(*args, ALL_PAIRS, expected)  # no grid: all pairs
+            sensors._arenas_kernel(*args, BRUTE_FORCE_MAX, got)
             np.testing.assert_array_equal(got, expected)
             if max_range == ir.max_range:  # busy enough to test something
                 assert np.mean(expected < max_range) > 0.1

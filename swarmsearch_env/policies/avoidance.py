@@ -87,8 +87,7 @@ import numpy as np
 
 from ..sensors import IRSpec, distance_to_volts, volts_to_distance
 from .avoidance_points import noise_kernel, obstacle_points_kernel, scan_kernel
-from .avoidance_velocity import _project as _project_kernel
-from .avoidance_velocity import safe_stage
+from .avoidance_velocity import project_queries, safe_stage
 
 
 @dataclass(frozen=True)
@@ -215,7 +214,7 @@ def project_velocity(velocity: np.ndarray, directions: np.ndarray,
     allowed speeds toward them (``inf`` for unused slots; negative ones are taken as 0, so
     that standing still is always safe). Each point is taken as a surface facing the robot
     (a hit tells no more): conservative where a box's corner hides between two rays. Exact
-    (see :func:`~.avoidance_velocity._project`).
+    (see :func:`~.avoidance_velocity.project_queries`).
 
     Args:
         velocity: (N, 2) or (N, Q, 2) the velocities asked for, m/s.
@@ -231,7 +230,7 @@ def project_velocity(velocity: np.ndarray, directions: np.ndarray,
     if directions.shape[1] == 0:
         out[:] = queries
     else:
-        _project_kernel(queries, np.ascontiguousarray(directions, dtype=np.float64),
+        project_queries(queries, np.ascontiguousarray(directions, dtype=np.float64),
                         np.ascontiguousarray(np.maximum(limits, 0.0), dtype=np.float64), out)
     return out[:, 0] if v.ndim == 2 else out
 

@@ -181,8 +181,8 @@ def _nearest(dx: float, dy: float, xs: np.ndarray, ys: np.ndarray,
 
 
 @njit(cache=True, nogil=True)
-def _project(queries: np.ndarray, directions: np.ndarray, limits: np.ndarray,
-             out: np.ndarray) -> None:  # pragma: no cover - compiled
+def project_queries(queries: np.ndarray, directions: np.ndarray, limits: np.ndarray,
+                    out: np.ndarray) -> None:  # pragma: no cover - compiled
     """Exact projection of each robot's query velocities onto its polygon of safe velocities.
 
     Robot i's safe set is ``{v : v . u_m <= b_m}`` (``directions[i, m]``, ``limits[i, m]``,
@@ -219,7 +219,7 @@ def _project(queries: np.ndarray, directions: np.ndarray, limits: np.ndarray,
 def _project_one(dx: float, dy: float, directions: np.ndarray, limits: np.ndarray,
                  xs: np.ndarray, ys: np.ndarray, nx: np.ndarray,
                  ny: np.ndarray) -> tuple[float, float]:  # pragma: no cover - compiled
-    """:func:`_project` of one query of one robot (``limits`` already at least 0)."""
+    """:func:`project_queries` of one query of one robot (``limits`` already at least 0)."""
     if _is_safe(dx, dy, directions, limits):
         return dx, dy
     half = 2.0 * max(0.0, math.hypot(dx, dy)) + 1e-3
