@@ -206,7 +206,7 @@ class ReferenceAvoidance(ObstacleAvoidance):
         return candidate, believed
 
     def _face_ends(self, idx: np.ndarray, position: np.ndarray, hits: np.ndarray,
-                   measured: np.ndarray, angles: np.ndarray,
+                   measured: np.ndarray, hit: np.ndarray, angles: np.ndarray,
                    reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where the face each ray sees must end: (N, 9, 2) points between ray j and j + 1, and
         (N, 9) whether there is one.
@@ -244,7 +244,7 @@ class ReferenceAvoidance(ObstacleAvoidance):
         # the line of ray j against the free ray j + 1 (corner after j) or of ray j + 1
         # against the free ray j (corner before j + 1)
         nxt = np.roll(np.arange(k), -1)
-        free = ~measured & (reach > 0)
+        free = ~hit & (reach > 0)
         out = np.zeros((n, k, 2))
         ok = np.zeros((n, k), dtype=bool)
         for mine, other in ((np.arange(k), nxt), (nxt, np.arange(k))):
@@ -262,7 +262,8 @@ class ReferenceAvoidance(ObstacleAvoidance):
         return out, ok
 
     def _between_rays(self, position: np.ndarray, hits: np.ndarray, measured: np.ndarray,
-                      seen: np.ndarray, gaps: np.ndarray, reach: np.ndarray, angles: np.ndarray,
+                      seen: np.ndarray, on_neighbour: np.ndarray, gaps: np.ndarray,
+                      reach: np.ndarray, angles: np.ndarray,
                       known: np.ndarray, known_seen: np.ndarray, face_corner: np.ndarray,
                       face_ok: np.ndarray, bounds: np.ndarray | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
@@ -314,8 +315,9 @@ class ReferenceAvoidance(ObstacleAvoidance):
         pair_point = np.where(flat[..., None], on_segment, thales)
 
         near = gaps < cfg.corner_gap
-        corner_here = near & seen & ~seen[:, nxt]  # the corner lies after ray j
-        corner_next = near[:, nxt] & seen[:, nxt] & ~seen  # ... or before ray j+1
+        # (a hit on a neighbour is on a round robot: no corner by it)
+        corner_here = near & seen & ~on_neighbour & ~seen[:, nxt]  # the corner lies after ray j
+        corner_next = near[:, nxt] & seen[:, nxt] & ~on_neighbour[:, nxt] & ~seen  # or before j+1
         half = 0.5 * cfg.sensor_spacing
         corner_range = np.where(corner_here, reach, reach[:, nxt])
         corner_angle = np.where(corner_here, angles + half, angles[:, nxt] - half)
@@ -348,9 +350,17 @@ class ReferenceAvoidance(ObstacleAvoidance):
         k = cfg.n_sensors
         known = np.concatenate([hits, self.points[idx, :, :k].reshape(idx.size, -1, 2)], axis=1)
         known_seen = np.concatenate([seen, self.seen[idx, :, :k].reshape(idx.size, -1)], axis=1)
-        face_corner, face_ok = self._face_ends(idx, position, hits, seen & ~floor, angles,
+        # a hit on a neighbour's body (where it is told to be): no corner inferred by it
+        ray_rel = (radius[:, None] + ir)[..., None] * rays
+        on_body = np.linalg.norm(ray_rel[:, :, None, :] - neighbours[:, None, :, 0:2], axis=-1)
+        on_body = ((on_body < radius[:, None, None] + 0.05)
+                   & (neighbours[:, None, :, 4] > 0.5)).any(axis=2)
+        hit = seen & ~floor
+        static = hit & ~on_body
+        face_corner, face_ok = self._face_ends(idx, position, hits, static, hit, angles,
                                                radius[:, None] + ir)
-        between, between_seen = self._between_rays(position, hits, seen & ~floor, seen, ir,
+        between, between_seen = self._between_rays(position, hits, static, seen,
+                                                   seen & on_body, ir,
                                                    radius[:, None] + ir, angles, known,
                                                    known_seen, face_corner, face_ok,
                                                    None if self.bounds is None
@@ -442,7 +452,8 @@ class ReferenceAvoidance(ObstacleAvoidance):
         speed = np.linalg.norm(desired, axis=1)
         unit = desired / np.maximum(speed, 1e-9)[:, None]
         comfort = self._level_limits(c, None)
-        tight = self._level_limits(c, unit)
+        radius = self.body_radius[idx]
+        tight = self._level_limits(c, unit, radius)
         # backing off what is measured inside the gap to keep (not inferred corners: they may
         # not be there); a reading at the minimum range may be at the body, for all it tells
         measured = np.where(c.inferred | c.neighbour, np.inf, np.where(c.hard, 0.0, c.gaps))
@@ -479,6 +490,11 @@ class ReferenceAvoidance(ObstacleAvoidance):
         following = (time <= self.follow_until[idx]) & (min_gap < cfg.follow_range)
         wall = directions[rows, nearest]
         tangent = self.side[idx, None] * np.column_stack([-wall[:, 1], wall[:, 0]])
+        # the way along the boundary is kept where the nearest point jumps to the other side
+        flip = following & ~starting & (
+            np.einsum("nj,nj->n", tangent, self.follow_tangent[idx]) < -0.5)
+        self.side[idx] = np.where(flip, -self.side[idx], self.side[idx])
+        tangent = np.where(flip[:, None], -tangent, tangent)
 
         # the nearest neighbour, and whether it is in the way this robot wants to go
         nb_gaps = np.where(c.neighbour, c.gaps, np.inf)
@@ -498,8 +514,8 @@ class ReferenceAvoidance(ObstacleAvoidance):
             np.concatenate([follow_query, follow_query, cfg.follow_speed * away,
                             cfg.follow_speed * away, off_wall]),
             np.concatenate([directions] * 5),
-            np.concatenate([comfort, self._level_limits(c, tangent), comfort,
-                            self._level_limits(c, away), comfort])).reshape(5, n, 2)
+            np.concatenate([comfort, self._level_limits(c, tangent, radius), comfort,
+                            self._level_limits(c, away, radius), comfort])).reshape(5, n, 2)
         follow_moves = (np.linalg.norm(moves[0], axis=1) >= 0.25 * speed) | ~self._in_passage(
             c, tangent)
         follow = np.where(follow_moves[:, None], moves[0], moves[1])
@@ -522,6 +538,8 @@ class ReferenceAvoidance(ObstacleAvoidance):
         turn_back = dead_end & ~backing_off & (time - self.turned_back[idx] > cfg.turn_back_after)
         self.side[idx] = np.where(turn_back, -self.side[idx], self.side[idx])
         self.turned_back[idx] = np.where(turn_back, time, self.turned_back[idx])
+        self.follow_tangent[idx] = np.where(
+            following[:, None], np.where(turn_back[:, None], -tangent, tangent), 0.0)
         self.dead_ends[idx] = np.where(turn_back, 0, self.dead_ends[idx])
         self.dead_end[idx] = dead_end
         # head-on in a passage where going round is blocked too: the tie-break picks the one
@@ -533,7 +551,10 @@ class ReferenceAvoidance(ObstacleAvoidance):
         renew = in_the_way & ((stuck & gives_way & moving) | yielding)
         self.yield_until[idx] = np.where(renew, time + cfg.yield_hold, self.yield_until[idx])
         yielding = time <= self.yield_until[idx]
-        v = np.where(yielding[:, None], backing, v)
+        # a robot that cannot back off makes no room by yielding: it does not yield
+        backs = np.linalg.norm(backing, axis=1) >= 0.25 * cfg.follow_speed
+        self.yield_until[idx] = np.where(yielding & ~backs, -np.inf, self.yield_until[idx])
+        v = np.where((yielding & backs)[:, None], backing, v)
         # nothing safe comes near what the search asks: the robot should look round (the rays
         # then sweep the gaps between them, and inferred corners that are not there are dropped)
         self.stuck[idx] = moving & (np.linalg.norm(v, axis=1) < 0.25 * speed) & (
@@ -553,7 +574,8 @@ class ReferenceAvoidance(ObstacleAvoidance):
         close = (toward < cfg.beside_cosine) & (c.gaps < cfg.passage_gap) & ~c.inferred
         return (close & (cross > 0.0)).any(axis=1) & (close & (cross < 0.0)).any(axis=1)
 
-    def _level_limits(self, c: Constraints, heading_for: np.ndarray | None) -> np.ndarray:
+    def _level_limits(self, c: Constraints, heading_for: np.ndarray | None,
+                      radius: np.ndarray | None = None) -> np.ndarray:
         """(N, M) allowed speeds toward the points: keeping ``stop_gap`` from everything
         (``heading_for`` None), or on the tight level for motion along ``heading_for``
         (N, 2) unit vectors: things beside the way (or behind) may be passed at ``tight_gap``,
@@ -568,6 +590,11 @@ class ReferenceAvoidance(ObstacleAvoidance):
             beside = np.zeros(c.gaps.shape, dtype=bool)
         else:
             beside = np.einsum("nmj,nj->nm", c.directions, heading_for) < cfg.beside_cosine
+            # or off the path the body sweeps (passed at tight_gap or more)
+            lateral = np.abs(c.directions[..., 0] * heading_for[:, None, 1]
+                             - c.directions[..., 1] * heading_for[:, None, 0])
+            with np.errstate(invalid="ignore"):  # an unused slot: inf times 0
+                beside |= (c.gaps + radius[:, None]) * lateral >= radius[:, None] + cfg.tight_gap
         limits = c.limits(np.where(beside, cfg.tight_gap, cfg.stop_gap), cfg.brake_accel,
                           cfg.reaction_time, cfg.neighbour_share)
         if heading_for is not None:

@@ -335,6 +335,7 @@ class ObstacleAvoidance:
         self.follow_until = np.full(self.n, -np.inf)
         self.yield_until = np.full(self.n, -np.inf)  # s, yielding to a neighbour until then
         self.turned_back = np.full(self.n, -np.inf)  # s, when the boundary was last followed back
+        self.follow_tangent = np.zeros((self.n, 2))  # unit, the way along the boundary followed
         self.dead_end = np.zeros(self.n, dtype=bool)  # the boundary followed ran into an end
         self.dead_ends = np.zeros(self.n, dtype=int)  # dead ends met on this side so far
         self.blocked = np.zeros(self.n, dtype=bool)
@@ -441,6 +442,7 @@ class ObstacleAvoidance:
                     np.cos(angles), np.sin(angles), np.cos(corner), np.sin(corner), angles,
                     np.ascontiguousarray(seen, np.bool_), floor,
                     np.ascontiguousarray(confirmed, np.bool_),
+                    np.ascontiguousarray(neighbours, f),
                     np.full((idx.size, 4), np.nan) if self.bounds is None
                     else np.ascontiguousarray(self.bounds[idx], f),
                     np.cos(memory), np.sin(memory), self.points, self.seen, self.floor_hit,
@@ -504,11 +506,13 @@ class ObstacleAvoidance:
         v = np.empty((n, 2))
         # the whole stage per robot, compiled (avoidance_velocity.safe_stage): the two levels,
         # the retreat, the projections, the tight level, following, dead ends, yielding
-        safe_stage(rows, np.ascontiguousarray(c.directions, f), np.ascontiguousarray(c.gaps, f),
+        safe_stage(rows, np.ascontiguousarray(self.body_radius[idx], f),
+                   np.ascontiguousarray(c.directions, f), np.ascontiguousarray(c.gaps, f),
                    np.ascontiguousarray(c.inferred, np.bool_),
                    np.ascontiguousarray(c.neighbour, np.bool_),
                    np.ascontiguousarray(c.hard, np.bool_), np.ascontiguousarray(desired, f),
                    clock, self.side, self.follow_until, self.yield_until, self.turned_back,
+                   self.follow_tangent,
                    self.dead_end, self.dead_ends, self.stuck, self.blocked, self.squeezing,
                    self.min_gap, tuple(float(x) for x in params), v)
         return v

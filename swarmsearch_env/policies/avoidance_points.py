@@ -114,7 +114,7 @@ def _through(x: float, y: float, ox: float, oy: float, c: float, s: float, reach
 
 @njit(cache=True, nogil=True)
 def _face_ends(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
-               reach: np.ndarray, cos: np.ndarray, sin: np.ndarray, points: np.ndarray,
+               hit: np.ndarray, reach: np.ndarray, cos: np.ndarray, sin: np.ndarray, points: np.ndarray,
                seen: np.ndarray, floor_hit: np.ndarray, calls: int, face_scans: int,
                tolerance: float, out: np.ndarray,
                ok: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -165,7 +165,7 @@ def _face_ends(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndar
     for second in range(2):
         for j in range(k):
             mine, other = (j, (j + 1) % k) if second == 0 else ((j + 1) % k, j)
-            if ok[j] or not line_ok[mine] or measured[other] or not reach[other] > 0:
+            if ok[j] or not line_ok[mine] or hit[other] or not reach[other] > 0:
                 continue
             d0, d1 = along[mine, 0], along[mine, 1]
             e0, e1 = cos[other], sin[other]
@@ -216,7 +216,7 @@ def _flat_pair(r: int, ax: float, ay: float, bx: float, by: float, al0: float, a
 
 @njit(cache=True, nogil=True)
 def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
-             seen_now: np.ndarray, ir: np.ndarray, reach: np.ndarray, cos_corner: np.ndarray,
+             seen_now: np.ndarray, on_neighbour: np.ndarray, ir: np.ndarray, reach: np.ndarray, cos_corner: np.ndarray,
              sin_corner: np.ndarray, points: np.ndarray, seen: np.ndarray, bounds: np.ndarray,
              face: np.ndarray, face_ok: np.ndarray, tolerance: float, extension: float,
              tight_gap: float, corner_gap: float, out: np.ndarray,
@@ -269,8 +269,10 @@ def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarra
             scale = 1.0 if scale < 1.0 else scale
             out[j, 0], out[j, 1] = px + ox * scale, py + oy * scale
             continue
-        corner_here = ir[j] < corner_gap and seen_now[j] and not seen_now[nj]
-        corner_next = ir[nj] < corner_gap and seen_now[nj] and not seen_now[j]
+        corner_here = (ir[j] < corner_gap and seen_now[j] and not on_neighbour[j]
+                       and not seen_now[nj])
+        corner_next = (ir[nj] < corner_gap and seen_now[nj] and not on_neighbour[nj]
+                       and not seen_now[j])
         if face_ok[j]:
             qx, qy = face[j, 0], face[j, 1]
         else:
@@ -283,10 +285,14 @@ def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarra
         out_seen[j] = corner_here or corner_next or (face_ok[j] and single)
 
 
+# m beyond its own radius: an IR hit this near a neighbour's told centre is on that neighbour
+NEIGHBOUR_MARGIN = 0.05
+
+
 def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndarray,
           cos: np.ndarray, sin: np.ndarray, cos_corner: np.ndarray, sin_corner: np.ndarray,
           angles: np.ndarray, believed: np.ndarray, floor: np.ndarray, confirmed: np.ndarray,
-          bounds: np.ndarray, memory_cos: np.ndarray, memory_sin: np.ndarray,
+          neighbours: np.ndarray, bounds: np.ndarray, memory_cos: np.ndarray, memory_sin: np.ndarray,
           points: np.ndarray, seen: np.ndarray, floor_hit: np.ndarray, ray_origin: np.ndarray,
           ray_angle: np.ndarray, ray_reach: np.ndarray, calls: np.ndarray, face_scans: int,
           flat_tolerance: float, flat_extension: float, tight_gap: float, corner_gap: float,
@@ -309,6 +315,8 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
     hits = np.empty((k, 2))
     reach = np.empty(k)
     measured = np.empty(k, dtype=np.bool_)
+    any_hit = np.empty(k, dtype=np.bool_)
+    on_neighbour = np.empty(k, dtype=np.bool_)
     between = np.empty((k, 2))
     between_seen = np.empty(k, dtype=np.bool_)
     face = np.empty((k, 2))
@@ -316,15 +324,28 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
     for i in range(n):
         r = idx[i]
         px, py = position[i, 0], position[i, 1]
+        near = radius[i] + NEIGHBOUR_MARGIN
         for j in range(k):
             reach[j] = radius[i] + ir[i, j]
             hits[j, 0] = px + reach[j] * cos[i, j]
             hits[j, 1] = py + reach[j] * sin[i, j]
-            measured[j] = believed[i, j] and not floor[i, j]
+            any_hit[j] = believed[i, j] and not floor[i, j]
+            # a hit on a neighbour's body (where it is told to be): a round robot, no corner
+            on = False
+            for b in range(neighbours.shape[1]):
+                if neighbours[i, b, 4] > 0.5:
+                    dx = reach[j] * cos[i, j] - neighbours[i, b, 0]
+                    dy = reach[j] * sin[i, j] - neighbours[i, b, 1]
+                    if math.sqrt(dx * dx + dy * dy) < near:
+                        on = True
+                        break
+            on_neighbour[j] = believed[i, j] and on
+            measured[j] = any_hit[j] and not on
         slot = calls[r] % t
-        _face_ends(r, px, py, hits, measured, reach, cos[i], sin[i], points, seen, floor_hit,
-                   calls[r], face_scans, flat_tolerance, face, face_ok)
-        _between(r, px, py, hits, measured, believed[i], ir[i], reach, cos_corner[i],
+        _face_ends(r, px, py, hits, measured, any_hit, reach, cos[i], sin[i], points, seen,
+                   floor_hit, calls[r], face_scans, flat_tolerance, face, face_ok)
+        _between(r, px, py, hits, measured, believed[i], on_neighbour, ir[i], reach,
+                 cos_corner[i],
                  sin_corner[i], points, seen, bounds[i], face, face_ok, flat_tolerance,
                  flat_extension, tight_gap, corner_gap, between, between_seen)
         for j in range(k):

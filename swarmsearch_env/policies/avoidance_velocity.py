@@ -239,7 +239,7 @@ def _braking(room: float, a_tau: float, a_tau2: float,
 @njit(cache=True, nogil=True)
 def _level_limits(directions: np.ndarray, gaps: np.ndarray, inferred: np.ndarray,
                   neighbour: np.ndarray, hard: np.ndarray, tight: bool, hx: float, hy: float,
-                  stop_gap: float, tight_gap: float, creep_speed: float, share: float,
+                  radius: float, stop_gap: float, tight_gap: float, creep_speed: float, share: float,
                   beside_cosine: float, a_tau: float, a_tau2: float, two_a: float,
                   out: np.ndarray) -> None:  # pragma: no cover - compiled
     """One robot's allowed speeds toward its points (``ObstacleAvoidance._level_limits`` with
@@ -247,7 +247,12 @@ def _level_limits(directions: np.ndarray, gaps: np.ndarray, inferred: np.ndarray
     (``tight`` False), or on the tight level for motion along ``(hx, hy)``: beside the way
     ``tight_gap``, a hard point beside it where it reads, an inferred one ``creep_speed``."""
     for m in range(gaps.shape[0]):
-        beside = tight and directions[m, 0] * hx + directions[m, 1] * hy < beside_cosine
+        along = directions[m, 0] * hx + directions[m, 1] * hy
+        # beside the way: far off the motion, or off the path the body sweeps (a point that
+        # the robot passes at tight_gap or more: the walls of a slot ahead)
+        beside = tight and (along < beside_cosine or (
+            (gaps[m] + radius) * abs(directions[m, 0] * hy - directions[m, 1] * hx)
+            >= radius + tight_gap))
         keep = tight_gap if beside else stop_gap
         g = gaps[m]
         if inferred[m]:  # taken at the gap kept or farther: no retreat from a guess
@@ -305,11 +310,11 @@ def _in_passage(directions: np.ndarray, gaps: np.ndarray, inferred: np.ndarray, 
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
+def safe_stage(idx: np.ndarray, radius: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
                inferred: np.ndarray, neighbour: np.ndarray, hard: np.ndarray,
                desired: np.ndarray, time: np.ndarray, side: np.ndarray,
                follow_until: np.ndarray, yield_until: np.ndarray, turned_back: np.ndarray,
-               dead_end: np.ndarray, dead_ends: np.ndarray, stuck: np.ndarray,
+               follow_tangent: np.ndarray, dead_end: np.ndarray, dead_ends: np.ndarray, stuck: np.ndarray,
                blocked: np.ndarray, squeezing: np.ndarray, min_gap: np.ndarray,
                params: tuple, out: np.ndarray) -> None:  # pragma: no cover - compiled
     """``ObstacleAvoidance.safe_velocity`` after its constraints, robot by robot: the safe
@@ -333,6 +338,7 @@ def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
     ny = np.empty(m + 5)
     for i in range(n):
         r = idx[i]
+        rad = radius[i]
         t = time[i]
         u, g = directions[i], gaps[i]
         inf_, nbr, hrd = inferred[i], neighbour[i], hard[i]
@@ -340,7 +346,7 @@ def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
         speed = math.sqrt(dx * dx + dy * dy)
         norm = _maximum(speed, 1e-9)
         ux, uy = dx / norm, dy / norm
-        _level_limits(u, g, inf_, nbr, hrd, False, 0.0, 0.0, stop_gap, tight_gap, creep_speed,
+        _level_limits(u, g, inf_, nbr, hrd, False, 0.0, 0.0, rad, stop_gap, tight_gap, creep_speed,
                       share, beside_cosine, a_tau, a_tau2, two_a, comfort)
         # backing off what is measured inside the gap kept (not inferred corners)
         for k in range(m):
@@ -354,7 +360,7 @@ def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
         squeeze = False
         if (moving and progress < blocked_ratio * speed
                 and _in_passage(u, g, inf_, ux, uy, beside_cosine, passage_gap)):
-            _level_limits(u, g, inf_, nbr, hrd, True, ux, uy, stop_gap, tight_gap,
+            _level_limits(u, g, inf_, nbr, hrd, True, ux, uy, rad, stop_gap, tight_gap,
                           creep_speed, share, beside_cosine, a_tau, a_tau2, two_a, scratch)
             rx, ry = _retreat(u, measured, tight_gap, retreat_gain, intrusion)
             tx, ty = _project_one(dx + rx, dy + ry, u, scratch, xs, ys, nx, ny)
@@ -374,7 +380,8 @@ def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
         if not u[blocking, 0] * ux + u[blocking, 1] * uy > 0.0:
             blocking = nearest
         lean = -u[blocking, 1] * ux + u[blocking, 0] * uy
-        if block and t > follow_until[r]:
+        starting = t > follow_until[r]
+        if block and starting:
             if abs(lean) > 0.2:
                 side[r] = 1.0 if lean > 0.0 else (-1.0 if lean < 0.0 else lean)
             else:
@@ -384,6 +391,13 @@ def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
         following = t <= follow_until[r] and gap < follow_range
         wx, wy = u[nearest, 0], u[nearest, 1]
         ax_, ay_ = side[r] * -wy, side[r] * wx  # the tangent
+        # the way along the boundary is kept: where the nearest point jumps to an obstacle on
+        # the robot's other side (a slot or a corridor: two faces at about the same gap), the
+        # tangent would reverse, so the side does (the robot goes on the way it went)
+        if (following and not (block and starting)
+                and ax_ * follow_tangent[r, 0] + ay_ * follow_tangent[r, 1] < -0.5):
+            side[r] = -side[r]
+            ax_, ay_ = -ax_, -ay_
 
         # the nearest neighbour, and whether it is in the way this robot wants to go
         for k in range(m):
@@ -401,7 +415,7 @@ def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
             vx, vy = _project_one(fx, fy, u, comfort, xs, ys, nx, ny)
             passage_tangent = _in_passage(u, g, inf_, ax_, ay_, beside_cosine, passage_gap)
             if not (math.sqrt(vx * vx + vy * vy) >= 0.25 * speed or not passage_tangent):
-                _level_limits(u, g, inf_, nbr, hrd, True, ax_, ay_, stop_gap, tight_gap,
+                _level_limits(u, g, inf_, nbr, hrd, True, ax_, ay_, rad, stop_gap, tight_gap,
                               creep_speed, share, beside_cosine, a_tau, a_tau2, two_a, scratch)
                 vx, vy = _project_one(fx, fy, u, scratch, xs, ys, nx, ny)
             # the boundary runs into a dead end (a concave corner): follow it the other way,
@@ -418,8 +432,11 @@ def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
                 side[r] = -side[r]
                 turned_back[r] = t
                 dead_ends[r] = 0
+                ax_, ay_ = -ax_, -ay_
+            follow_tangent[r, 0], follow_tangent[r, 1] = ax_, ay_
         else:
             dead_ends[r] = 0
+            follow_tangent[r, 0], follow_tangent[r, 1] = 0.0, 0.0
         dead_end[r] = end
         # head-on in a passage where going round is blocked too: the tie-break picks the one
         # that yields; it backs away and to its right
@@ -433,12 +450,18 @@ def safe_stage(idx: np.ndarray, directions: np.ndarray, gaps: np.ndarray,
             length = math.sqrt(bx * bx + by * by)
             bx, by = bx / length, by / length
             qx, qy = follow_speed_max * bx, follow_speed_max * by
-            vx, vy = _project_one(qx, qy, u, comfort, xs, ys, nx, ny)
-            if not (math.sqrt(vx * vx + vy * vy) >= 0.25 * follow_speed_max
+            yx, yy = _project_one(qx, qy, u, comfort, xs, ys, nx, ny)
+            if not (math.sqrt(yx * yx + yy * yy) >= 0.25 * follow_speed_max
                     or not _in_passage(u, g, inf_, bx, by, beside_cosine, passage_gap)):
-                _level_limits(u, g, inf_, nbr, hrd, True, bx, by, stop_gap, tight_gap,
+                _level_limits(u, g, inf_, nbr, hrd, True, bx, by, rad, stop_gap, tight_gap,
                               creep_speed, share, beside_cosine, a_tau, a_tau2, two_a, scratch)
-                vx, vy = _project_one(qx, qy, u, scratch, xs, ys, nx, ny)
+                yx, yy = _project_one(qx, qy, u, scratch, xs, ys, nx, ny)
+            # a robot that cannot back off (cornered) makes no room by yielding: it does not
+            # yield, and moves as it would have (else both would stand for good)
+            if math.sqrt(yx * yx + yy * yy) >= 0.25 * follow_speed_max:
+                vx, vy = yx, yy
+            else:
+                yield_until[r] = -np.inf
         stuck[r] = moving and math.sqrt(vx * vx + vy * vy) < 0.25 * speed and gap < follow_range
         blocked[r] = block
         squeezing[r] = squeeze
