@@ -6,10 +6,10 @@
 For each scenario (default: the hard suite and the two paper scenarios) the seeds run
 ``--arenas`` at a time on one core (``run_batched_episodes``, an arena that ends taking the
 next seed) and one by one on the PettingZoo env (``run_episode``); every metric of every
-episode is compared. Arena 0 is the PettingZoo env's run bit for bit; another arena is the
-same run to the rounding of its place in the shared pymunk Space (about 1e-12 m), which
-contacts and the policy's decisions can grow. Prints the episodes and fields that differ
-and the largest difference.
+episode is compared. The arenas lie in one binade of the shared Space (``world.py``), so
+poses and outcomes are bit for bit the same; where a robot has several contacts, pymunk may
+solve them in another order and velocities and energy differ in the last bits. Prints the
+episodes and fields that differ and the largest difference.
 """
 
 from __future__ import annotations

@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", choices=["local", "ray"], default="local")
     parser.add_argument("--arenas", type=int, default=1,
                         help="episodes of a cell side by side in one core per job (the rows "
-                             "are those of one env each, to rounding)")
+                             "are those of one env each)")
     parser.add_argument("--out", default="runs/fault_tolerance.jsonl")
     parser.add_argument("--report", default="runs/fault_tolerance")
     parser.add_argument("--throughput", action="store_true",

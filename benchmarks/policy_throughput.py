@@ -9,8 +9,8 @@ on a SwarmSearchEnv with ``make_policy`` (``run_episode``, the way sweeps run th
 (``run_batched_episodes``: an arena that ends restarts with the next seed). Besides
 episodes per second it prints each run's success rate and median search time (a failed
 search counts as ``max_time``) and how many episodes match the single env's exactly
-(success and search time): without step noise an episode depends on its seed alone, up
-to the rounding of the arenas' offsets in the batch's shared Space.
+(success and search time): an episode depends on its seed alone, in whichever arena it
+runs (the world's arenas lie in one binade of the shared Space).
 """
 
 from __future__ import annotations

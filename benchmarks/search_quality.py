@@ -98,7 +98,7 @@ def run_one(task: dict) -> dict:
 
 def run_chunk(tasks: list[dict]) -> list[dict]:
     """Episodes of one cell, seeds apart: a hand-written policy's side by side on one core
-    (``--arenas``; the same episodes as :func:`run_one`'s to rounding), a learned one's
+    (``--arenas``; the same episodes as :func:`run_one`'s), a learned one's
     one by one."""
     from swarmsearch_env.experiments import run_batched_episodes
 
@@ -266,7 +266,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count())
     parser.add_argument("--arenas", type=int, default=1,
                         help="episodes of a hand-written policy's cell side by side in one "
-                             "simulation core (the same episodes to rounding, several times "
+                             "simulation core (the same episodes, several times "
                              "faster; default 1)")
     parser.add_argument("--out", default=None)
     parser.add_argument("--report", nargs="+", default=None, metavar="EPISODES_JSONL",

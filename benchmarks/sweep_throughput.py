@@ -9,7 +9,8 @@ runs with ``arenas=1`` (each episode on its own PettingZoo env, the sweeps of be
 core) and with ``--arenas`` (a job's episodes side by side in one core, the policy on
 arrays), for each ``--workers``, in this process one after the other, and prints episodes/s,
 the ratio, and how far the rows of the two runs are apart (success and search time must be
-equal; the floats agree to the rounding of the arenas' places in the shared Space).
+equal; the floats too, but for the last bits of a velocity or energy where a robot's
+several contacts are solved in another order).
 
 ``--baseline DIR`` (a checkout of older code, e.g. ``git worktree add /tmp/base <commit>``)
 also runs the same sweep, one env per episode, with that code, in a subprocess with DIR on

@@ -400,7 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--arenas", type=positive_int, default=1,
                        help="episodes of a cell run side by side in one simulation core per "
                             "job (hand-written policies; several times faster per worker, "
-                            "the same rows to rounding; default: 1)")
+                            "the same rows; default: 1)")
     sweep.add_argument("--report", default=None,
                        help="folder for the report plot and table (default: no report)")
     sweep.set_defaults(func=_cmd_sweep)

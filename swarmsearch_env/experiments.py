@@ -179,9 +179,10 @@ def run_batched_episodes(
     (``wall_time``: while the episode ran, beside the others). An episode's seed seeds its
     policy and its arena's own stream (layout, fault plan, every step's noise) as
     ``run_episode(env, policy, seed)`` seeds the single env and the policy, so an episode
-    is that of the single env: bit for bit in arena 0, and in the others to the rounding
-    of the arenas' offsets in the shared Space (which contacts can grow); it does not
-    depend on ``n_arenas`` beyond that, nor on the other episodes.
+    is that of the single env, poses and outcomes bit for bit in whichever arena it runs
+    (see :mod:`~swarmsearch_env.world`: where a robot has several contacts, velocities and
+    energy may differ in the last bits); it does not depend on ``n_arenas``, nor on the
+    other episodes.
     ``on_episode`` is called with each row as its episode ends. ``scenarios`` (one per seed,
     same robots, timing and comms) gives each episode its own scenario, e.g. a sweep's
     per-seed placements or fault plans; ``scenario`` is then only the core's first.

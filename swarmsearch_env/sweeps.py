@@ -566,8 +566,9 @@ def run_job(tasks: Sequence[Mapping[str, Any]], arenas: int | None = None
     :class:`~swarmsearch_env.core.SwarmCore`, an arena that ends taking the next episode,
     the policy acting on arrays
     (:func:`~swarmsearch_env.experiments.run_batched_episodes`). Each episode is seeded as
-    :func:`run_task` seeds it, and its row is that of :func:`run_task` to the rounding of
-    its arena's place in the shared pymunk Space (bit for bit for the job's first episode).
+    :func:`run_task` seeds it, and its row is that of :func:`run_task` (bit for bit but
+    where a robot's several contacts are solved in another order: energy may then differ
+    in the last bits, see :mod:`~swarmsearch_env.world`).
     A job that raises runs its episodes again one by one, so that errors get their rows.
 
     Args:
@@ -880,8 +881,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
     calls this needs the usual ``if __name__ == "__main__":`` guard; they exit
     when this process dies, however it dies (SIGKILL included). ``arenas`` > 1 runs up
     to that many episodes of a cell side by side in one core per job (:func:`run_job`;
-    hand-written policies), several times faster per worker; their rows are the same to
-    the rounding of the arenas' places in the shared Space.
+    hand-written policies), several times faster per worker; their rows are those of one
+    env per episode (:func:`run_job`), and the same whatever ``workers``.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")

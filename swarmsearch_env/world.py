@@ -18,13 +18,22 @@ nothing crosses between them, so one batch read, one drive kernel call and one
 ``space.step`` serve every robot of every arena (the simulation core of
 :mod:`swarmsearch_env.core`). Arena ``a`` sits at the same place of the grid
 whatever the number of arenas (``ARENA_COLUMNS``), so it computes the same
-numbers in any World. Poses are always given and reported in each
-arena's own frame; :meth:`World.reset_arena` restarts one arena in place.
+numbers in any World. The grid starts at ``SPACE_BASE`` (4096 m) and its cells
+are whole metres, so every arena lies in one binade of the doubles, where two
+arenas' numbers are the same numbers shifted by whole metres: an episode's
+poses are bit for bit the same in whichever arena it runs (pymunk meets the
+arbiters of all arenas in one order, so where a robot has several contacts its
+solver may sum them in another order: velocities and energy then differ in the
+last bits). A World of one arena sits there too, so it is any arena's run.
+Positions are then resolved to 2^-40 m (9e-13 m). Poses are always given and
+reported in each arena's own frame; :meth:`World.reset_arena` restarts one
+arena in place.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -43,6 +52,7 @@ ROBOT_FRICTION = 0.3  # bumper strip against walls, obstacles and other robots (
 STATIC_FRICTION = 0.5
 COLLISION_SLOP = 5e-4  # m; pymunk's default (0.1) assumes pixels, not metres
 ARENA_GAP = 1.0  # m of empty space between the walls of neighbouring arenas
+SPACE_BASE = 4096.0  # m, where the arenas' grid starts in the shared Space
 ARENA_COLUMNS = 16  # arenas per row of the grid (a fixed count: an arena's place is its own)
 
 _ROBOT_TYPE = 1
@@ -263,17 +273,22 @@ class World:
         self._read_state()
 
     def _layout_offsets(self) -> None:
-        """Place the arenas on a grid of equal cells, arena 0 at the origin of its own frame.
+        """Place the arenas on a grid of equal cells of whole metres from ``SPACE_BASE``.
 
         The grid has ARENA_COLUMNS columns whatever the number of arenas, so that arena
-        ``a`` sits at the same place (and computes the same numbers) in any World.
+        ``a`` sits at the same place (and computes the same numbers) in any World; all
+        arenas lie in [SPACE_BASE, 2 SPACE_BASE) while 16 cells and the rows fit in 4096 m
+        (arenas up to 250 m, 16 000 arenas of 3 m), where shifting an arena by whole metres
+        is exact (module docstring). Beyond that they run as well, to rounding.
         """
         spans = [max(x1 - x0, y1 - y0) for x0, x1, y0, y1 in
                  (s.arena.bounds() for s in self.scenarios)]
-        self.cell = max(spans) + 2 * WALL_THICKNESS + ARENA_GAP
+        self.cell = float(math.ceil(max(spans) + 2 * WALL_THICKNESS + ARENA_GAP))
         columns = ARENA_COLUMNS
         a = np.arange(self.n_arenas)
-        self.arena_offsets = self.cell * np.column_stack([a % columns, a // columns]).astype(float)
+        base = SPACE_BASE + math.ceil(self.cell / 2)
+        self.arena_offsets = base + self.cell * np.column_stack(
+            [a % columns, a // columns]).astype(float)
         self.offsets = self.arena_offsets[self.arena_of]  # (N, 2), per robot
 
     # ------------------------------------------------------------------ build
@@ -413,8 +428,7 @@ class World:
         if _STATE_COLUMNS is not None:
             rows = rows[:, _STATE_COLUMNS]
         self.poses = rows[:, 0:3].copy()
-        if self.n_arenas > 1:
-            self.poses[:, :2] -= self.offsets  # each arena in its own frame
+        self.poses[:, :2] -= self.offsets  # each arena in its own frame
         self.velocities = rows[:, 3:6].copy()
 
     @property

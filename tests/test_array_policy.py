@@ -128,7 +128,8 @@ def test_each_arena_draws_from_its_own_generator() -> None:
 
 
 def test_batched_episodes_are_the_single_env_episodes_of_their_seeds() -> None:
-    """Same keys; arena 0's episodes bit for bit, the others' as near as the offsets allow."""
+    """Every episode, in whichever arena it ran, is the single env's of its seed bit for bit
+    (the arenas sit in one binade of the shared Space: moving one is exact)."""
     seeds = [4, 9, 2, 13, 21]
     rows = run_batched_episodes("mechanical-pso", seeds, n_arenas=3, max_time=15.0)
     env = SwarmSearchEnv("paper-arena", max_time=15.0)
@@ -138,12 +139,6 @@ def test_batched_episodes_are_the_single_env_episodes_of_their_seeds() -> None:
         single = run_episode(env, policy, seed).metrics
         assert set(row) == set(single)
         assert row["policy"] == single["policy"] == "mechanical-pso"
-        assert row["success"] == single["success"]
-        if seed == seeds[0]:  # ran in arena 0
-            for key in ("search_time", "energy_total", "collisions_total", "failed"):
-                assert row[key] == single[key], key
-        else:
-            assert row["time"] == pytest.approx(single["time"], abs=0.5)
-        # the batched env sums np.hypot of each step's motion, the single env np.linalg.norm
-        for robot, length in single["path_length"].items():
-            assert row["path_length"][robot] == pytest.approx(length, rel=1e-9)
+        for key, value in single.items():
+            if key != "wall_time":
+                assert row[key] == value, (seed, key)

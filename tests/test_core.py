@@ -96,7 +96,7 @@ def test_a_restarted_arena_starts_like_a_fresh_env_and_leaves_the_others() -> No
     poses_arena0 = batch.world.poses[:8].copy()
     energy_arena0 = batch.world.drive_state.energy[:8].copy()
     fresh = batch.reset_arenas(np.array([False, True]))
-    np.testing.assert_allclose(fresh[1], first[1], atol=1e-12)
+    np.testing.assert_array_equal(fresh[1], first[1])
     np.testing.assert_array_equal(batch.world.poses[:8], poses_arena0)
     np.testing.assert_array_equal(batch.world.drive_state.energy[:8], energy_arena0)
     assert np.all(batch.world.drive_state.energy[8:] == 0.0)

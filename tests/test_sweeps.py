@@ -587,9 +587,8 @@ def test_a_sweep_on_a_cluster_ships_its_code_and_survives_a_node_lost_mid_sweep(
 
 def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> None:
     """arenas > 1: a cell's episodes share one core, an arena that ends taking the job's next
-    episode; the rows are those of one env per episode (outcomes equal, floats to rounding,
-    the job's first bit for bit) whatever the workers, faults and per-seed placements
-    included; a policy that is not hand-written runs alone."""
+    episode; the rows are those of one env per episode, bit for bit, whatever the workers,
+    faults and per-seed placements included; a policy that is not hand-written runs alone."""
     d = spec_dict(seeds=5, layout="per_seed", max_time=20.0, fault_window=[0.0, 3.0])
     d["grid"] = {"scenario": "paper-arena", "n_robots": [4, 6], "policy": ["mechanical-pso",
                                                                           STILL],
@@ -617,16 +616,11 @@ def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> 
         assert {k: v for k, v in row.items() if k != "wall_time"} == {
             k: v for k, v in together[key].items() if k != "wall_time"}
     assert set(together) == set(alone)
-    first_seeds = {j[0]["key"] for j in jobs}
     for key, row in alone.items():
         other = together[key]
-        assert (row["success"], row["search_time"], row["failed"], row["n_failed"]) == (
-            other["success"], other["search_time"], other["failed"], other["n_failed"])
         for name, value in row.items():
-            if isinstance(value, float) and key not in first_seeds:
-                assert value == pytest.approx(other[name], rel=1e-6, abs=1e-9), name
-            elif name not in ("swarmsearch_version", "git_commit"):
-                assert value == other[name], name
+            if name != "wall_time":
+                assert value == other[name], (key, name)
     # resumed with rows missing in the middle of a job: the job runs whole again and only
     # the missing rows are written, the rows of an uninterrupted sweep
     lines = (tmp_path / "d.jsonl").read_text().splitlines()
