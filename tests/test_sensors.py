@@ -654,10 +654,12 @@ def test_bumper_obstacle_corner() -> None:
 
 
 def _pymunk_scan(world, spec: sensors.LaserSpec) -> np.ndarray:
-    """The scans of every robot of a one-arena World by pymunk's own segment queries."""
+    """The scans of every robot of a one-arena World by pymunk's own segment queries (in the
+    shared Space, where the arena sits at its offset)."""
     ranges = np.empty((world.n_robots, spec.n_beams))
     for i, (x, y, phi) in enumerate(world.poses):  # the reference: one query per beam
         own = set(world.bodies[i].shapes)
+        x, y = x + world.offsets[i, 0], y + world.offsets[i, 1]
         origin = (x + spec.mount_x * np.cos(phi), y + spec.mount_x * np.sin(phi))
         for k, angle in enumerate(phi + spec.angles):
             end = (origin[0] + spec.max_range * np.cos(angle),
