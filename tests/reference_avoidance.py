@@ -6,7 +6,10 @@ the IR noise stage, the obstacle points (IR hits, points inferred between the ra
 memory and its refutation, neighbours) and the safe velocity (the two levels, boundary
 following, yielding). It keeps the same state arrays (it inherits ``__init__`` and
 ``reset``), so ``tests/test_avoidance_compiled.py`` runs it beside the compiled layer on the
-same inputs and compares every output and every state array bit for bit.
+same inputs and compares every output and every state array bit for bit. A change of
+behaviour is made in both (as the crowded-start fixes were: no corners by a neighbour's
+body, the swept path on the tight level, the way kept along a boundary, no yielding when
+cornered), so that the two keep checking each other.
 """
 
 from __future__ import annotations
@@ -451,7 +454,7 @@ class ReferenceAvoidance(ObstacleAvoidance):
         directions = c.directions
         speed = np.linalg.norm(desired, axis=1)
         unit = desired / np.maximum(speed, 1e-9)[:, None]
-        comfort = self._level_limits(c, None)
+        comfort = self._level_limits(c, None, self.body_radius[idx])
         radius = self.body_radius[idx]
         tight = self._level_limits(c, unit, radius)
         # backing off what is measured inside the gap to keep (not inferred corners: they may
@@ -575,11 +578,12 @@ class ReferenceAvoidance(ObstacleAvoidance):
         return (close & (cross > 0.0)).any(axis=1) & (close & (cross < 0.0)).any(axis=1)
 
     def _level_limits(self, c: Constraints, heading_for: np.ndarray | None,
-                      radius: np.ndarray | None = None) -> np.ndarray:
+                      radius: np.ndarray) -> np.ndarray:
         """(N, M) allowed speeds toward the points: keeping ``stop_gap`` from everything
         (``heading_for`` None), or on the tight level for motion along ``heading_for``
-        (N, 2) unit vectors: things beside the way (or behind) may be passed at ``tight_gap``,
-        what lies ahead is still stopped ``stop_gap`` short of.
+        (N, 2) unit vectors: things beside the way (or behind, or off the path the bodies of
+        ``radius`` (N,) sweep along it by ``tight_gap`` or more) may be passed at
+        ``tight_gap``, what lies ahead is still stopped ``stop_gap`` short of.
 
         A reading at the minimum range may be at the body: no approach to it at all, unless
         it lies beside the way on the tight level (then where it reads). On the tight level an
@@ -590,11 +594,13 @@ class ReferenceAvoidance(ObstacleAvoidance):
             beside = np.zeros(c.gaps.shape, dtype=bool)
         else:
             beside = np.einsum("nmj,nj->nm", c.directions, heading_for) < cfg.beside_cosine
-            # or off the path the body sweeps (passed at tight_gap or more)
+            # or off the path the body sweeps (passed at tight_gap or more; a neighbour is a
+            # body of the robot's radius)
             lateral = np.abs(c.directions[..., 0] * heading_for[:, None, 1]
                              - c.directions[..., 1] * heading_for[:, None, 0])
+            reach = np.where(c.neighbour, radius[:, None] + radius[:, None], radius[:, None])
             with np.errstate(invalid="ignore"):  # an unused slot: inf times 0
-                beside |= (c.gaps + radius[:, None]) * lateral >= radius[:, None] + cfg.tight_gap
+                beside |= (c.gaps + reach) * lateral >= reach + cfg.tight_gap
         limits = c.limits(np.where(beside, cfg.tight_gap, cfg.stop_gap), cfg.brake_accel,
                           cfg.reaction_time, cfg.neighbour_share)
         if heading_for is not None:

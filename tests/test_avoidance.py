@@ -212,3 +212,30 @@ def test_robots_started_against_obstacles_all_move() -> None:
                    if p < 0.05]
     assert short <= 5
     assert not frozen
+
+
+@pytest.mark.parametrize("seed", [0, 3, 7, 20, 23])
+def test_every_robot_of_a_crowded_random_start_leaves_it(seed: int) -> None:
+    """16 robots at the sweeps' random start poses (``with_robots``), target out of reach:
+    every robot is 0.1 m from its start within 10 s. Traced, these seeds each held a robot
+    for good: in a slot between a box and a wall where the nearest face switched sides and
+    the boundary following reversed every few steps (seed 0), yielding into a corner it
+    could not back out of (3, 7), boxed in by phantom corners between a box and a
+    neighbour's body (0), stopped short by the slot's own walls ahead (23)."""
+    import dataclasses
+
+    from swarmsearch_env.scenario import get_scenario
+
+    crowded = get_scenario("paper-arena").with_robots(16, seed)
+    env = swarmsearch_env.parallel_env(dataclasses.replace(crowded, target_radius=1e-6),
+                                       max_time=10.0)
+    policy = make_policy("mechanical-pso", env)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed=seed)
+    start = env.core.world.poses[:, :2].copy()
+    farthest = np.zeros(len(start))
+    while env.agents:
+        obs, *_ = env.step(policy.act(obs))
+        farthest = np.maximum(farthest, np.linalg.norm(env.core.world.poses[:, :2] - start,
+                                                       axis=1))
+    assert farthest.min() >= 0.1, np.flatnonzero(farthest < 0.1)

@@ -2,11 +2,12 @@
 
 Hand-written policies run on the batched core with their avoidance layer replaced by a
 :class:`Twin`: every call goes to the compiled layer and to
-:class:`~reference_avoidance.ReferenceAvoidance` (the numpy layer as it was), each with its
-own state, on the same inputs. The safe velocities must be equal, and so must every state
-array (IR memory, noise filters, following and yielding state, the gaps the search layer
-reads), at every step, in scenarios that exercise the noise estimate, the tight level,
-boundary following, dead ends, yielding and dropped-out robots.
+:class:`~reference_avoidance.ReferenceAvoidance` (the numpy layer it was compiled from,
+changed with it since), each with its own state, on the same inputs. The safe velocities
+must be equal, and so must every state array (IR memory, noise filters, following and
+yielding state, the gaps the search layer reads), at every step, in scenarios that
+exercise the noise estimate, the tight level, boundary following, dead ends, yielding
+and dropped-out robots.
 """
 
 from __future__ import annotations
@@ -74,6 +75,8 @@ CASES = [
     ("mechanical-pso", None, "hard-clutter", {}),
     ("random-walk", None, "hard-pocket", {}),
     ("classic-pso", None, "hard-shadow", {}),
+    # 16 robots at a crowded random start: slots, neighbours beside boxes, cornered yields
+    ("mechanical-pso", None, "paper-arena", {"crowd": 3}),
 ]
 
 
@@ -93,6 +96,8 @@ def test_the_compiled_layer_is_the_numpy_layer(monkeypatch: pytest.MonkeyPatch, 
 
     monkeypatch.setattr(policies, "make_array_policy", make_twinned)
     options: dict[str, Any] = {"max_time": 25.0}
+    if "crowd" in extra:
+        scenario = get_scenario(scenario).with_robots(16, extra["crowd"])
     if extra.get("faults") == "dropout":
         base = get_scenario(scenario)
         scenario = dataclasses.replace(base, faults=tuple(

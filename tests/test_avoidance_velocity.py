@@ -18,8 +18,8 @@ from reference_avoidance import ReferenceAvoidance
 from swarmsearch_env.policies.avoidance import AvoidanceConfig, Constraints, ObstacleAvoidance
 from swarmsearch_env.policies.avoidance_velocity import _pairwise_sum
 
-STATE = ("side", "follow_until", "yield_until", "turned_back", "dead_end", "dead_ends",
-         "stuck", "blocked", "squeezing", "min_gap")
+STATE = ("side", "follow_until", "yield_until", "turned_back", "follow_tangent", "dead_end",
+         "dead_ends", "stuck", "blocked", "squeezing", "min_gap")
 
 
 def test_the_pairwise_sum_is_numpys() -> None:
@@ -34,7 +34,8 @@ def test_the_safe_stage_is_the_numpy_layer_on_random_constraints(points: tuple[i
                                                                   unused: float) -> None:
     rng = np.random.default_rng(points[0])
     n_all = 12
-    counts = dict.fromkeys(("squeezing", "dead_end", "stuck", "blocked"), 0)
+    counts = dict.fromkeys(("squeezing", "dead_end", "stuck", "blocked", "way kept",
+                            "yield given up"), 0)
     for trial in range(150):
         compiled = ObstacleAvoidance(AvoidanceConfig(), n_all, np.full(n_all, 0.185))
         n = int(rng.integers(1, n_all + 1))
@@ -60,6 +61,13 @@ def test_the_safe_stage_is_the_numpy_layer_on_random_constraints(points: tuple[i
         compiled.turned_back[idx] = clock + rng.choice([-np.inf, -4.0, -2.0], n)
         compiled.dead_end[idx] = rng.random(n) < 0.3
         compiled.dead_ends[idx] = rng.integers(0, 3, n)
+        # the way followed so far: none, a unit vector, or one of the robots' directions
+        way = rng.uniform(0.0, 2.0 * np.pi, n)
+        compiled.follow_tangent[idx] = np.stack([np.cos(way), np.sin(way)], axis=-1) * (
+            rng.random((n, 1)) < 0.7)
+        before_side = compiled.side[idx].copy()
+        before_yield = compiled.yield_until[idx].copy()
+        before_follow = compiled.follow_until[idx].copy()
         reference = copy.deepcopy(compiled)
         reference.__class__ = ReferenceAvoidance
         c = (directions, gaps, inferred, neighbour, hard)
@@ -75,6 +83,13 @@ def test_the_safe_stage_is_the_numpy_layer_on_random_constraints(points: tuple[i
             mine, theirs = getattr(compiled, name), getattr(reference, name)
             assert mine.dtype == theirs.dtype, name
             np.testing.assert_array_equal(mine, theirs, err_msg=f"{name}, trial {trial}")
-        for name in counts:
+        for name in ("squeezing", "dead_end", "stuck", "blocked"):
             counts[name] += int(getattr(compiled, name)[idx].sum())
+        # the way kept (the side changed though not at a new episode or a turn back) and a
+        # yield given up (cornered)
+        kept = ((compiled.side[idx] != before_side) & (before_follow >= clock)
+                & (compiled.turned_back[idx] != clock))
+        counts["way kept"] += int(kept.sum())
+        counts["yield given up"] += int(
+            (np.isneginf(compiled.yield_until[idx]) & ~np.isneginf(before_yield)).sum())
     assert min(counts.values()) > 0, counts  # every branch was reached

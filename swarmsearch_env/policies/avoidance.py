@@ -18,7 +18,11 @@ known from the ray's last scans, just before the free ray crosses it). An
 inferred corner cannot lie inside the body (it is put at ``tight_gap`` at the
 nearest), nor between two hits whose chord crosses the body (they lie on two
 obstacles: a robot between two walls), nor where a ray of the remembered scans
-went on freely (it is dropped then). Neighbours are points too.
+went on freely (it is dropped then), nor by a hit on a neighbour's body (a hit within the
+robot's own radius plus 5 cm of where a neighbour is told to be: a round robot, whose body
+the neighbour term covers; a box and a robot side by side would otherwise close the gap
+between them with a phantom corner, though a real corner hidden there is then left to the
+rays that reach it). Neighbours are points too.
 
 Limits. A point at gap ``g`` in direction ``u`` limits the velocity toward it,
 ``v . u <= b(g)``, with the braking curve ``b`` of a robot that reacts after
@@ -35,23 +39,29 @@ component along walls: robots slide.
 Two levels. Keeping ``stop_gap`` (6 cm) from everything, and backing off what is
 measured inside it; where that leaves no way forward in a passage (measured
 obstacles within ``passage_gap`` on both sides of the way), on the *tight* level
-things beside the way (more than 60 degrees off the motion) may be passed at
+things beside the way (more than 60 degrees off the motion, or off the path the body
+sweeps along it by ``tight_gap`` or more, a neighbour taken as a body of the robot's
+radius: the walls of a slot ahead) may be passed at
 ``tight_gap`` (1.5 cm) and hard points beside it are taken where they read,
 while what lies ahead is still stopped ``stop_gap`` short of, and inferred
 corners slow the robot to ``creep_speed`` but do not stop it: a robot squeezes
 through a gap a few centimetres wider than itself, slowly, and starts moving
 from 1.5 cm off a wall.
 
-Blocked (a box or a robot right in the way: a local minimum), the robot follows
-the obstacle boundary on a consistent side until the way is free, on the tight
-level where keeping ``stop_gap`` leaves it no room, and the other way round when
-the boundary runs into a dead end (a concave corner). Head-on with a neighbour in a
-passage too narrow to go round, the robot whose neighbour lies toward +x (+y
-when the neighbour is more above or below than beside it) yields: it backs away
-and to its right. Nothing safe near what the search asks (*stuck*): the policy
-turns the robot on the spot, so that its rays sweep the gaps between them. Both
-stages are compiled loops over robots: the obstacle points and the noise estimate
-(:mod:`.avoidance_points`) and the safe velocity (:mod:`.avoidance_velocity`).
+Blocked (a box or a robot right in the way: a local minimum), the robot follows the
+obstacle boundary on a consistent side until the way is free, on the tight level where
+keeping ``stop_gap`` leaves it no room, and the other way round when the boundary runs
+into a dead end (a concave corner). It keeps its way along the boundary: in a slot,
+where the nearest point jumps between the two faces, the side changes with it rather
+than the direction. Head-on with a neighbour in a passage too narrow to go round, the
+robot whose neighbour lies toward +x (+y when the neighbour is more above or below than
+beside it) yields: it backs away and to its right, unless it cannot (cornered: the
+back-off it would get is below a quarter of ``follow_speed``): then it does not yield and
+moves as it would have, since backing off would make no room and both would stand for
+good. Nothing safe near what the search asks (*stuck*): the policy turns the robot on
+the spot, so that its rays sweep the gaps between them. Both stages are compiled loops
+over robots: the obstacle points and the noise estimate (:mod:`.avoidance_points`) and
+the safe velocity (:mod:`.avoidance_velocity`).
 
 IR noise. The IR sensors are analog: their noise is in volts, and through the
 flat far end of the characteristic a little of it is a large distance error.
@@ -120,9 +130,12 @@ class AvoidanceConfig:
     # head-on in a passage too narrow to go round (following is blocked too): the robot whose
     # neighbour lies toward +x (or +y, when the neighbour is more above or below than beside)
     # yields, backing away and to its right at follow_speed while the neighbour is within
-    # yield_range (gap) in the direction it wants to go, and yield_hold seconds after
+    # yield_range (gap) in the direction it wants to go, and yield_hold seconds after (but not
+    # when it cannot back off at a quarter of follow_speed: cornered, it does not yield)
     yield_range: float = 0.3  # m
-    beside_cosine: float = 0.5  # points more than 60 degrees off the motion are beside (or behind)
+    # points more than 60 degrees off the motion are beside (or behind); so are, on the tight
+    # level, points off the path the body sweeps by tight_gap or more
+    beside_cosine: float = 0.5
     creep_speed: float = 0.03  # m/s toward an inferred corner on the tight level, at least
     # m; the tight level is for passages: measured obstacles this near on both sides of the way
     passage_gap: float = 0.1
@@ -337,7 +350,7 @@ class ObstacleAvoidance:
         self.turned_back = np.full(self.n, -np.inf)  # s, when the boundary was last followed back
         self.follow_tangent = np.zeros((self.n, 2))  # unit, the way along the boundary followed
         self.dead_end = np.zeros(self.n, dtype=bool)  # the boundary followed ran into an end
-        self.dead_ends = np.zeros(self.n, dtype=int)  # dead ends met on this side so far
+        self.dead_ends = np.zeros(self.n, dtype=int)  # dead ends met on this way so far
         self.blocked = np.zeros(self.n, dtype=bool)
         self.stuck = np.zeros(self.n, dtype=bool)  # no safe velocity near the desired one
         self.squeezing = np.zeros(self.n, dtype=bool)  # on the tight level (module docstring)

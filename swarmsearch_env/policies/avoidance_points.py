@@ -114,7 +114,8 @@ def _through(x: float, y: float, ox: float, oy: float, c: float, s: float, reach
 
 @njit(cache=True, nogil=True)
 def _face_ends(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
-               hit: np.ndarray, reach: np.ndarray, cos: np.ndarray, sin: np.ndarray, points: np.ndarray,
+               hit: np.ndarray, reach: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+               points: np.ndarray,
                seen: np.ndarray, floor_hit: np.ndarray, calls: int, face_scans: int,
                tolerance: float, out: np.ndarray,
                ok: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -124,7 +125,9 @@ def _face_ends(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndar
     As the robot moves, ray j's hits of the last ``face_scans`` scans trace the face it sees;
     three of them on a line give the face's line. A free neighbour ray crosses that line at
     a point the face cannot reach (the ray went on past it), so the face ends, a box's
-    corner stands, before the crossing: the crossing is taken as the corner.
+    corner stands, before the crossing: the crossing is taken as the corner. ``measured``:
+    the rays whose hit can show a face (not at the minimum range, not on a neighbour);
+    ``hit``: the rays that are not free (any hit beyond the minimum range).
     """
     t = points.shape[1]
     k = hits.shape[0]
@@ -216,7 +219,8 @@ def _flat_pair(r: int, ax: float, ay: float, bx: float, by: float, al0: float, a
 
 @njit(cache=True, nogil=True)
 def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
-             seen_now: np.ndarray, on_neighbour: np.ndarray, ir: np.ndarray, reach: np.ndarray, cos_corner: np.ndarray,
+             seen_now: np.ndarray, on_neighbour: np.ndarray, ir: np.ndarray, reach: np.ndarray,
+             cos_corner: np.ndarray,
              sin_corner: np.ndarray, points: np.ndarray, seen: np.ndarray, bounds: np.ndarray,
              face: np.ndarray, face_ok: np.ndarray, tolerance: float, extension: float,
              tight_gap: float, corner_gap: float, out: np.ndarray,
@@ -229,7 +233,8 @@ def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarra
     (:func:`_flat_pair`), else the point of the Thales circle over them nearest to the robot
     (a right-angle corner that may hide between the rays), at ``tight_gap`` from the body
     at the nearest. One ray hits, nearer than ``corner_gap``, or sees a face that ends
-    (``face``, ``face_ok`` of :func:`_face_ends`): a corner between them.
+    (``face``, ``face_ok`` of :func:`_face_ends`): a corner between them. A hit on a
+    neighbour (``on_neighbour``; not in ``measured``) makes no corner with anything.
     """
     k = hits.shape[0]
     for j in range(k):
@@ -292,7 +297,8 @@ NEIGHBOUR_MARGIN = 0.05
 def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndarray,
           cos: np.ndarray, sin: np.ndarray, cos_corner: np.ndarray, sin_corner: np.ndarray,
           angles: np.ndarray, believed: np.ndarray, floor: np.ndarray, confirmed: np.ndarray,
-          neighbours: np.ndarray, bounds: np.ndarray, memory_cos: np.ndarray, memory_sin: np.ndarray,
+          neighbours: np.ndarray, bounds: np.ndarray, memory_cos: np.ndarray,
+          memory_sin: np.ndarray,
           points: np.ndarray, seen: np.ndarray, floor_hit: np.ndarray, ray_origin: np.ndarray,
           ray_angle: np.ndarray, ray_reach: np.ndarray, calls: np.ndarray, face_scans: int,
           flat_tolerance: float, flat_extension: float, tight_gap: float, corner_gap: float,
@@ -305,7 +311,9 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
     ones against the new rays); the earlier hits of a run of candidates just ``confirmed``
     believed too.
 
-    ``cos``/``sin`` (N, 9): of the rays (numpy's); ``cos_corner``/``sin_corner``
+    ``neighbours`` (N, B, 5): as the observation tells them (dx, dy, dvx, dvy, valid), so
+    that hits on a neighbour's body infer no corners. ``cos``/``sin`` (N, 9): of the rays
+    (numpy's); ``cos_corner``/``sin_corner``
     (N, 2, 9): half a spacing after each ray and before the next; ``memory_cos``/``memory_sin``
     (N, T, 9): of the remembered rays before this scan; ``bounds`` (N, 4), NaN: no walls.
     """

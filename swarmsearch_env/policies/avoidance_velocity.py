@@ -239,20 +239,25 @@ def _braking(room: float, a_tau: float, a_tau2: float,
 @njit(cache=True, nogil=True)
 def _level_limits(directions: np.ndarray, gaps: np.ndarray, inferred: np.ndarray,
                   neighbour: np.ndarray, hard: np.ndarray, tight: bool, hx: float, hy: float,
-                  radius: float, stop_gap: float, tight_gap: float, creep_speed: float, share: float,
+                  radius: float, stop_gap: float, tight_gap: float, creep_speed: float,
+                  share: float,
                   beside_cosine: float, a_tau: float, a_tau2: float, two_a: float,
                   out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """One robot's allowed speeds toward its points (``ObstacleAvoidance._level_limits`` with
-    ``Constraints.limits``), at least 0 as the projection takes them: keeping ``stop_gap``
-    (``tight`` False), or on the tight level for motion along ``(hx, hy)``: beside the way
-    ``tight_gap``, a hard point beside it where it reads, an inferred one ``creep_speed``."""
+    """One robot's allowed speeds toward its points (``ReferenceAvoidance._level_limits`` of
+    the tests with ``Constraints.limits``), at least 0 as the projection takes them: keeping
+    ``stop_gap`` (``tight`` False), or on the tight level for motion along ``(hx, hy)``:
+    beside the way (more than 60 degrees off it, or off the path a body of ``radius`` sweeps
+    along it by ``tight_gap`` or more) ``tight_gap``, a hard point beside it where it
+    reads, an inferred one ``creep_speed``."""
     for m in range(gaps.shape[0]):
         along = directions[m, 0] * hx + directions[m, 1] * hy
-        # beside the way: far off the motion, or off the path the body sweeps (a point that
-        # the robot passes at tight_gap or more: the walls of a slot ahead)
+        # beside the way: far off the motion, or off the path the body sweeps: a point (or a
+        # neighbour's body, taken of the robot's radius) that the robot moving straight along
+        # the way passes at tight_gap or more (the walls of a slot ahead)
+        reach = radius + radius if neighbour[m] else radius
         beside = tight and (along < beside_cosine or (
-            (gaps[m] + radius) * abs(directions[m, 0] * hy - directions[m, 1] * hx)
-            >= radius + tight_gap))
+            (gaps[m] + reach) * abs(directions[m, 0] * hy - directions[m, 1] * hx)
+            >= reach + tight_gap))
         keep = tight_gap if beside else stop_gap
         g = gaps[m]
         if inferred[m]:  # taken at the gap kept or farther: no retreat from a guess
@@ -314,14 +319,16 @@ def safe_stage(idx: np.ndarray, radius: np.ndarray, directions: np.ndarray, gaps
                inferred: np.ndarray, neighbour: np.ndarray, hard: np.ndarray,
                desired: np.ndarray, time: np.ndarray, side: np.ndarray,
                follow_until: np.ndarray, yield_until: np.ndarray, turned_back: np.ndarray,
-               follow_tangent: np.ndarray, dead_end: np.ndarray, dead_ends: np.ndarray, stuck: np.ndarray,
+               follow_tangent: np.ndarray, dead_end: np.ndarray, dead_ends: np.ndarray,
+               stuck: np.ndarray,
                blocked: np.ndarray, squeezing: np.ndarray, min_gap: np.ndarray,
                params: tuple, out: np.ndarray) -> None:  # pragma: no cover - compiled
     """``ObstacleAvoidance.safe_velocity`` after its constraints, robot by robot: the safe
-    velocity of robot ``idx[i]`` (its points ``directions[i]`` ... ``hard[i]``, its desired
-    velocity and clock ``time[i]``) into ``out[i]``, its following and yielding state (the
-    arrays over all robots) updated in place. The same operations as the numpy layer's
-    (module docstring); ``params`` the configuration (see ``ObstacleAvoidance``)."""
+    velocity of robot ``idx[i]`` (its points ``directions[i]`` ... ``hard[i]``, its
+    desired velocity and clock ``time[i]``, its body radius ``radius[i]``) into
+    ``out[i]``, its following and yielding state (the arrays over all robots) updated in
+    place. The same operations as the numpy layer's (module docstring); ``params`` the
+    configuration (see ``ObstacleAvoidance``)."""
     (stop_gap, tight_gap, creep_speed, share, beside_cosine, passage_gap, a_tau, a_tau2,
      two_a, retreat_gain, blocked_ratio, follow_range, follow_hold, default_side, yield_range,
      follow_speed_max, yield_hold, turn_back_after) = params
