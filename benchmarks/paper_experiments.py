@@ -17,8 +17,8 @@ travelled, contacts per run.
 
 The paper does not give its robots' speed. ``--calibrate`` runs Section 4.2 with
 the preset at several speed caps and prints each median next to the paper's
-189 s; the preset's ``max_speed`` is the cap whose median of all runs comes
-nearest. Section
+189 s; the preset's ``max_speed`` was the cap whose median of all runs came
+nearest (the README says why it is kept since the search became bimodal). Section
 4.3 at that cap is then a prediction, to be read against the paper's 165 s.
 """
 

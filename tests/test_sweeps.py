@@ -619,7 +619,9 @@ def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> 
     for key, row in alone.items():
         other = together[key]
         for name, value in row.items():
-            if name != "wall_time":
+            if name.startswith("energy"):  # contacts solved in another order: the last bits
+                assert value == pytest.approx(other[name], rel=1e-9), (key, name)
+            elif name != "wall_time":
                 assert value == other[name], (key, name)
     # resumed with rows missing in the middle of a job: the job runs whole again and only
     # the missing rows are written, the rows of an uninterrupted sweep

@@ -97,8 +97,10 @@ PAPER_PRESET: dict[str, Any] = {
     "c2": 1.494,
     # m/s: the speed cap decides the search time; calibrated so that the median pure search
     # time of Sec. 4.2 (all runs; one that does not find the target counts as the longest)
-    # comes nearest the paper's 189 s (benchmarks/paper_experiments.py --calibrate: 20 seeds
-    # each, medians 651 s at 0.045, 154 s at 0.05, 145 s at 0.055, 98 s at 0.06 m/s)
+    # came nearest the paper's 189 s (benchmarks/paper_experiments.py --calibrate: 20 seeds
+    # each, medians 651 s at 0.045, 154 s at 0.05, 145 s at 0.055, 98 s at 0.06 m/s). With
+    # the avoidance's crowded-start changes the search is bimodal (medians > 900 s up to
+    # 0.055, 75 s at 0.06, where robot 4 mostly fails after the search): kept, see the README
     "max_speed": 0.05,
     "max_accel": 0.4,  # m/s^2, a Robotino driver's acceleration limit (PARAMETERS.md)
 }
