@@ -115,9 +115,8 @@ def _through(x: float, y: float, ox: float, oy: float, c: float, s: float, reach
 @njit(cache=True, nogil=True)
 def _face_ends(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
                hit: np.ndarray, reach: np.ndarray, cos: np.ndarray, sin: np.ndarray,
-               points: np.ndarray,
-               seen: np.ndarray, floor_hit: np.ndarray, calls: int, face_scans: int,
-               tolerance: float, out: np.ndarray,
+               points: np.ndarray, seen: np.ndarray, floor_hit: np.ndarray, calls: int,
+               face_scans: int, tolerance: float, out: np.ndarray,
                ok: np.ndarray) -> None:  # pragma: no cover - compiled
     """Where the face each ray of robot (state row) ``r`` at ``(px, py)`` sees must end: into
     ``out`` (9, 2) a point between ray j and j + 1, into ``ok`` (9,) whether there is one.
@@ -220,9 +219,9 @@ def _flat_pair(r: int, ax: float, ay: float, bx: float, by: float, al0: float, a
 @njit(cache=True, nogil=True)
 def _between(r: int, px: float, py: float, hits: np.ndarray, measured: np.ndarray,
              seen_now: np.ndarray, on_neighbour: np.ndarray, ir: np.ndarray, reach: np.ndarray,
-             cos_corner: np.ndarray,
-             sin_corner: np.ndarray, points: np.ndarray, seen: np.ndarray, bounds: np.ndarray,
-             face: np.ndarray, face_ok: np.ndarray, tolerance: float, extension: float,
+             cos_corner: np.ndarray, sin_corner: np.ndarray, points: np.ndarray,
+             seen: np.ndarray, bounds: np.ndarray, face: np.ndarray, face_ok: np.ndarray,
+             tolerance: float, extension: float,
              tight_gap: float, corner_gap: float, out: np.ndarray,
              out_seen: np.ndarray) -> None:  # pragma: no cover - compiled
     """The point inferred in the 40 degree gap after each ray of robot (state row) ``r`` at
@@ -298,8 +297,8 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
           cos: np.ndarray, sin: np.ndarray, cos_corner: np.ndarray, sin_corner: np.ndarray,
           angles: np.ndarray, believed: np.ndarray, floor: np.ndarray, confirmed: np.ndarray,
           neighbours: np.ndarray, bounds: np.ndarray, memory_cos: np.ndarray,
-          memory_sin: np.ndarray,
-          points: np.ndarray, seen: np.ndarray, floor_hit: np.ndarray, ray_origin: np.ndarray,
+          memory_sin: np.ndarray, points: np.ndarray, seen: np.ndarray,
+          floor_hit: np.ndarray, ray_origin: np.ndarray,
           ray_angle: np.ndarray, ray_reach: np.ndarray, calls: np.ndarray, face_scans: int,
           flat_tolerance: float, flat_extension: float, tight_gap: float, corner_gap: float,
           refute_width: float, refute_margin: float,
@@ -353,9 +352,9 @@ def _scan(idx: np.ndarray, position: np.ndarray, radius: np.ndarray, ir: np.ndar
         _face_ends(r, px, py, hits, measured, any_hit, reach, cos[i], sin[i], points, seen,
                    floor_hit, calls[r], face_scans, flat_tolerance, face, face_ok)
         _between(r, px, py, hits, measured, believed[i], on_neighbour, ir[i], reach,
-                 cos_corner[i],
-                 sin_corner[i], points, seen, bounds[i], face, face_ok, flat_tolerance,
-                 flat_extension, tight_gap, corner_gap, between, between_seen)
+                 cos_corner[i], sin_corner[i], points, seen, bounds[i], face, face_ok,
+                 flat_tolerance, flat_extension, tight_gap, corner_gap, between,
+                 between_seen)
         for j in range(k):
             points[r, slot, j, 0], points[r, slot, j, 1] = hits[j, 0], hits[j, 1]
             points[r, slot, k + j, 0], points[r, slot, k + j, 1] = between[j, 0], between[j, 1]

@@ -240,8 +240,8 @@ def _braking(room: float, a_tau: float, a_tau2: float,
 def _level_limits(directions: np.ndarray, gaps: np.ndarray, inferred: np.ndarray,
                   neighbour: np.ndarray, hard: np.ndarray, tight: bool, hx: float, hy: float,
                   radius: float, stop_gap: float, tight_gap: float, creep_speed: float,
-                  share: float,
-                  beside_cosine: float, a_tau: float, a_tau2: float, two_a: float,
+                  share: float, beside_cosine: float, a_tau: float, a_tau2: float,
+                  two_a: float,
                   out: np.ndarray) -> None:  # pragma: no cover - compiled
     """One robot's allowed speeds toward its points (``ReferenceAvoidance._level_limits`` of
     the tests with ``Constraints.limits``), at least 0 as the projection takes them: keeping
@@ -320,8 +320,8 @@ def safe_stage(idx: np.ndarray, radius: np.ndarray, directions: np.ndarray, gaps
                desired: np.ndarray, time: np.ndarray, side: np.ndarray,
                follow_until: np.ndarray, yield_until: np.ndarray, turned_back: np.ndarray,
                follow_tangent: np.ndarray, dead_end: np.ndarray, dead_ends: np.ndarray,
-               stuck: np.ndarray,
-               blocked: np.ndarray, squeezing: np.ndarray, min_gap: np.ndarray,
+               stuck: np.ndarray, blocked: np.ndarray, squeezing: np.ndarray,
+               min_gap: np.ndarray,
                params: tuple, out: np.ndarray) -> None:  # pragma: no cover - compiled
     """``ObstacleAvoidance.safe_velocity`` after its constraints, robot by robot: the safe
     velocity of robot ``idx[i]`` (its points ``directions[i]`` ... ``hard[i]``, its
