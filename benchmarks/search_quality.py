@@ -43,6 +43,7 @@ import numpy as np
 POLICIES = ("mechanical-pso", "classic-pso", "random-walk")
 SUITE_POLICIES = ("mechanical-pso", "mechanical-pso@paper", "classic-pso", "random-walk",
                   "levy-walk")
+GENERATED = {"random": "boxes", "traps": "traps", "traps-heldout": "traps-heldout"}
 FROZEN = 0.1  # m: a robot whose path is shorter than this stayed where it started ...
 FROZEN_AFTER = 10.0  # s: ... in an episode that lasted this long (a search over in 3 s is not)
 
@@ -65,11 +66,12 @@ def build_policy(spec: str, env, cap: float | None):
 
 def task_scenario(task: dict):
     """The scenario of one episode."""
-    from swarmsearch_env.scenario import get_scenario, random_layout
+    from swarmsearch_env.core import generate_layout
+    from swarmsearch_env.scenario import get_scenario
 
     n, seed = task["n"], task["seed"]
-    if task["layout"] == "random":
-        return random_layout(seed, n_robots=n)
+    if task["layout"] in GENERATED:  # a generated layout of its family, the seed's
+        return generate_layout(seed, n or 8, family=GENERATED[task["layout"]])
     if n is None:  # a named scenario as it is, with its own robots and faults
         return get_scenario(task["layout"])
     # every size, 8 included, at seeded random free poses, at least 0.8 m from the target
@@ -103,7 +105,7 @@ def run_chunk(tasks: list[dict]) -> list[dict]:
     from swarmsearch_env.experiments import run_batched_episodes
 
     first = tasks[0]
-    if len(tasks) == 1 or ":" in first["policy"]:
+    if len(tasks) == 1 and ":" not in first["policy"]:
         return [run_one(task) for task in tasks]
     name, _, preset = first["policy"].partition("@")
     params = {} if first["cap"] is None else {"max_speed": first["cap"]}

@@ -29,6 +29,9 @@ import numpy as np
 from .scenario import LAYOUT_FIELDS
 
 ACTION_TYPES = ("velocity", "voltage")
+# generated layouts: "boxes" (scenario.random_layout), or the trap families (traps.trap_layout;
+# "traps-heldout" is the parameter range kept out of training)
+LAYOUT_FAMILIES = ("boxes", "traps", "traps-heldout")
 DEAD_AGENTS = ("remove", "keep")
 
 
@@ -122,6 +125,7 @@ class EnvConfig:
     layout_seed: int = 0  # seed of scenario "random" and of re-placed robots
     randomize_layout: bool = False  # a new random layout every reset
     layout_field: str = "distance"  # field of random layouts (scenario.LAYOUT_FIELDS)
+    layout_family: str = "boxes"  # generator of random layouts (LAYOUT_FAMILIES)
     action_type: str = "velocity"  # "velocity": [vx, vy, omega]; "voltage": motor volts
     k_neighbours: int = 4  # nearest robots in comm range in the observation
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
@@ -132,6 +136,9 @@ class EnvConfig:
     full_electrical: bool = False  # simulate the motors' currents too (slower)
     dead_agents: str = "remove"  # dropped-out robots: "remove" (PettingZoo) or "keep" a slot
     laser: bool = False  # append the scenario's laser scan to the observation
+    # append what a robot can remember (observation.MEMORY_FIELDS: time since the bests
+    # improved, its fitness history, its displacement, a coarse visit map of its own)
+    memory: bool = False
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -145,6 +152,8 @@ class EnvConfig:
         put("layout_seed", seed)
         put("randomize_layout", check_bool("randomize_layout", self.randomize_layout))
         put("layout_field", check_choice("layout_field", self.layout_field, LAYOUT_FIELDS))
+        put("layout_family", check_choice("layout_family", self.layout_family,
+                                          LAYOUT_FAMILIES))
         put("action_type", check_choice("action_type", self.action_type, ACTION_TYPES))
         put("k_neighbours", check_int("k_neighbours", self.k_neighbours, 0))
         weights = self.reward_weights
@@ -162,6 +171,7 @@ class EnvConfig:
         put("full_electrical", check_bool("full_electrical", self.full_electrical))
         put("dead_agents", check_choice("dead_agents", self.dead_agents, DEAD_AGENTS))
         put("laser", check_bool("laser", self.laser))
+        put("memory", check_bool("memory", self.memory))
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

@@ -49,6 +49,7 @@ from .comms import Comms, nearest_neighbours
 from .config import EnvConfig, RewardWeights, check_choice, check_seed
 from .faults import FaultInjector
 from .fields import DistanceField, Field, make_field
+from .memory import RobotMemory
 from .observation import layout_size, observation_bounds, observation_layout, observation_size
 from .robotino import RobotinoParams, make_params
 from .scenario import Scenario, ScenarioError, get_scenario, random_layout
@@ -117,14 +118,42 @@ class ArenaStreams:
 
 
 # ---------------------------------------------------------------------- scenarios
+GENERATED = ("random", "traps", "traps-heldout")  # scenario names of generated layouts
+
+
+def layout_family(scenario: Any, config: EnvConfig) -> str:
+    """The layout family a scenario name plays: "random" the config's ``layout_family``,
+    "traps" and "traps-heldout" their own (a config naming another family is an error)."""
+    if not isinstance(scenario, str) or scenario == "random":
+        return config.layout_family
+    if scenario in GENERATED:
+        if config.layout_family not in ("boxes", scenario):
+            raise ValueError(f"scenario {scenario!r} is the layout family {scenario!r}; "
+                             f"layout_family={config.layout_family!r} contradicts it")
+        return scenario
+    return config.layout_family
+
+
+def generate_layout(seed: int, n_robots: int, field: str = "distance",
+                    family: str = "boxes") -> Scenario:
+    """Layout ``seed`` of a family: "boxes" (:func:`~.scenario.random_layout`) or a trap
+    family (:func:`~.traps.trap_layout`)."""
+    if family == "boxes":
+        return random_layout(seed, n_robots=n_robots, field=field)
+    from .traps import trap_layout
+
+    return trap_layout(seed, n_robots=n_robots, field=field, family=family)
+
+
 def resolve_scenario(scenario: str | Scenario, config: EnvConfig) -> Scenario:
-    """The Scenario a core plays: a name, "random" (a random layout seeded with
-    ``config.layout_seed``) or a Scenario, re-placed for ``config.n_robots`` robots."""
+    """The Scenario a core plays: a name, a generated layout ("random", "traps",
+    "traps-heldout", seeded with ``config.layout_seed``) or a Scenario, re-placed for
+    ``config.n_robots`` robots."""
     if isinstance(scenario, Scenario):
         s = scenario
-    elif scenario == "random":
-        s = random_layout(config.layout_seed, n_robots=config.n_robots or 8,
-                          field=config.layout_field)
+    elif scenario in GENERATED:
+        s = generate_layout(config.layout_seed, config.n_robots or 8, config.layout_field,
+                            layout_family(scenario, config))
     else:
         s = get_scenario(scenario)
     if config.n_robots is not None and config.n_robots != len(s.robots):
@@ -144,8 +173,8 @@ def with_real_robots(scenario: Scenario, real_robots: Mapping[str, str]) -> Scen
 
 
 def draw_random_layout(rng: np.random.Generator, n_robots: int, max_time: float | None = None,
-                       field: str = "distance") -> Scenario:
-    """A random layout seeded from ``rng``, with the random_layout ``field``; one that cannot
+                       field: str = "distance", family: str = "boxes") -> Scenario:
+    """A random layout of ``family`` seeded from ``rng``, with ``field``; one that cannot
     be built is skipped for the next draw (up to LAYOUT_RETRIES times), so runs stay
     repeatable.
 
@@ -154,7 +183,7 @@ def draw_random_layout(rng: np.random.Generator, n_robots: int, max_time: float 
     """
     for attempt in range(LAYOUT_RETRIES + 1):
         try:
-            layout = random_layout(int(rng.integers(2**31)), n_robots=n_robots, field=field)
+            layout = generate_layout(int(rng.integers(2**31)), n_robots, field, family)
             break
         except ScenarioError:
             if attempt == LAYOUT_RETRIES:
@@ -197,6 +226,7 @@ def build_observations(
     neighbours: np.ndarray | None,
     elapsed: float | np.ndarray,
     laser: np.ndarray | None = None,
+    memory: Mapping[str, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Observations laid out as ``layout`` names them.
 
@@ -208,6 +238,8 @@ def build_observations(
         neighbours: (..., N, k, 5) or None without neighbours in the layout.
         elapsed: share of max_time gone, a scalar or one per arena.
         laser: (..., N, B) the scans when the layout has a ``laser`` slice.
+        memory: the memory fields by name (:meth:`.memory.RobotMemory.fields`) when the
+            layout has them.
 
     Returns:
         (..., N, obs_size) float32.
@@ -230,6 +262,7 @@ def build_observations(
                        else neighbours.reshape(neighbours.shape[:-2] + (-1,))),
         "time_remaining": remaining[..., None],
         "laser": laser,
+        **(memory or {}),
     }
     obs = np.zeros(n + (layout_size(layout),))
     for name, where in layout.items():  # every field of the table, by name
@@ -414,10 +447,14 @@ class SwarmCore:
             raise ValueError(f"n_arenas must be an integer >= 1, got {n_arenas!r}")
         if layouts is not None and config.randomize_layout:
             raise ValueError("give layouts or use randomize_layout, not both")
-        if config.layout_field != "distance" and not (scenario == "random"
-                                                      or config.randomize_layout):
+        generated = isinstance(scenario, str) and scenario in GENERATED
+        if config.layout_field != "distance" and not (generated or config.randomize_layout):
             raise ValueError("layout_field is the field of random layouts: use it with "
                              "scenario='random' or randomize_layout=True")
+        if config.layout_family != "boxes" and not (generated or config.randomize_layout):
+            raise ValueError("layout_family is the generator of random layouts: use it with "
+                             "scenario='random' or randomize_layout=True")
+        self.layout_family = layout_family(scenario, config)
         check_choice("proxy_mode", proxy_mode, PROXY_MODES)
         self.config = config
         sources = [scenario] if isinstance(scenario, str | Scenario) else list(scenario)
@@ -450,8 +487,8 @@ class SwarmCore:
         if config.laser:
             self.laser_spec = s.laser if s.laser else LaserSpec()
         beams = self.laser_spec.n_beams if self.laser_spec is not None else 0
-        self.layout = observation_layout(config.k_neighbours, beams)
-        self.obs_size = observation_size(config.k_neighbours, beams)
+        self.layout = observation_layout(config.k_neighbours, beams, config.memory)
+        self.obs_size = observation_size(config.k_neighbours, beams, config.memory)
         self.control_dt = s.timing.control_dt
         # the time limit: the config's, else the scenario's (the scenario is not patched)
         self.max_time = s.timing.max_time if config.max_time is None else config.max_time
@@ -467,13 +504,14 @@ class SwarmCore:
         self.obs_low, self.obs_high = observation_bounds(
             config.k_neighbours, beams, ir_range=self.ir_spec.max_range,
             laser_range=self.laser_spec.max_range if self.laser_spec is not None else np.inf,
-            span=max(xmax - xmin, ymax - ymin))
+            span=max(xmax - xmin, ymax - ymin), memory=config.memory)
         for x in played[1:]:
             self._check_like(x)
         self.arena_scenarios = [played[a % len(played)] for a in range(self.n_arenas)]
         self.scenarios = list(self.arena_scenarios)
         self.streams = ArenaStreams([np.random.default_rng() for _ in range(self.n_arenas)])
         self.world: World | None = None
+        self.memory: RobotMemory | None = None
         self.step_events: list[list[dict]] = [[] for _ in range(self.n_arenas)]
 
     def _check_like(self, x: Scenario) -> None:
@@ -512,7 +550,7 @@ class SwarmCore:
         if not self.config.randomize_layout:
             return self.arena_scenarios[a]
         return draw_random_layout(self.streams.generators[a], self.n_robots,
-                                  field=self.config.layout_field)
+                                  field=self.config.layout_field, family=self.layout_family)
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Start every arena afresh (a new pymunk Space).
@@ -554,6 +592,8 @@ class SwarmCore:
         self.time_limit = np.zeros(A, bool)
         self._final_metrics: dict[int, dict[str, Any]] = {}
         self._fault_state()
+        if self.config.memory:
+            self.memory = RobotMemory(A, N, self._bounds(), self.control_dt)
         if self.real is not None:
             self.real.start(self.world)
         self._last_obs = self._start(np.ones(A, bool))
@@ -665,7 +705,14 @@ class SwarmCore:
         self.fitness = np.where(arenas[:, None], fitness, self.fitness)
         self.comms.reset(estimate, self.fitness, self.linked, self.streams, self.link_loss,
                          arenas=arenas)
+        if self.memory is not None:
+            self.memory.start(arenas, estimate, self.fitness, self.comms.known_best_value,
+                              self.comms.self_best_value, self._bounds())
         return self._observations(estimate, arenas)
+
+    def _bounds(self) -> np.ndarray:
+        """(A, 4) each arena's ``(xmin, xmax, ymin, ymax)``, m."""
+        return np.array([s.arena.bounds() for s in self.scenarios], dtype=float)
 
     def _check_comms(self) -> None:
         specs = {s.comms for s in self.scenarios}
@@ -777,7 +824,8 @@ class SwarmCore:
                                   velocities, ir, world.bumper.reshape(A, N), self.fitness,
                                   self.comms, neighbours,
                                   self.steps * self.control_dt / self.max_time,
-                                  self.read_laser())
+                                  self.read_laser(),
+                                  None if self.memory is None else self.memory.fields(estimate))
 
     # ------------------------------------------------------------------ step
     @property
@@ -866,6 +914,9 @@ class SwarmCore:
         previous_fitness = self.fitness
         self.fitness = self._measure_fitness(estimate)
         self.comms.update(estimate, self.fitness, self.linked, self.streams, self.link_loss)
+        if self.memory is not None:
+            self.memory.update(live, estimate, self.fitness, self.comms.known_best_value,
+                               self.comms.self_best_value)
 
         true_xy = world.poses[:, :2].reshape(A, N, 2) - self.targets[:, None, :]
         reached = ((np.hypot(true_xy[..., 0], true_xy[..., 1]) <= self.target_radius[:, None])

@@ -67,6 +67,16 @@ the paper's distance field it is the distance to the target in metres):
 | 24:24+5k | neighbours | k nearest robots in comm range: dx, dy, dvx, dvy, valid |
 | 24+5k | time_remaining | fraction of max_time left, 1 -> 0 |
 | 25+5k:25+5k+B | laser | with ``laser=True`` only: the B laser ranges, m, beam 0 first |
+| 25+5k+B | since_swarm_best | memory: s since the swarm best it knows improved, / 30, <= 1 |
+| 26+5k+B | since_self_best | memory: s since its own best improved, / 30, <= 1 |
+| 27+5k+B:31+5k+B | fitness_history | memory: its fitness 1, 2, 4, 8 s ago minus now |
+| 31+5k+B:33+5k+B | displacement | memory: its position estimate now minus 5 s ago, m |
+| 33+5k+B:42+5k+B | visits | memory: s spent in the 3 x 3 cells of 0.5 m round it, / 20, <= 1 |
+
+The memory fields (``memory=True`` only, :mod:`~swarmsearch_env.memory`) follow the
+laser's (B = 0 without it): what a real robot can compute from its own readings and what it
+is told. The visit cells run row by row from -x -y (cell 4 its own); a cell outside the
+arena reads 1; a lagged reading before the episode's start is the first one.
 
 With ``laser=True`` every robot carries the scenario's laser scanner (``scenario.laser``, a
 :class:`~swarmsearch_env.sensors.LaserSpec`; the Hokuyo URG-04LX, 682 beams over 240 degrees,

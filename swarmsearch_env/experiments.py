@@ -146,7 +146,7 @@ def _run_episode(env: SwarmSearchEnv, policy: Any, seed: int, record_frames: boo
 
 
 def run_batched_episodes(
-    policy: str,
+    policy: str | Callable[[Any], Any],
     seeds: Sequence[int],
     scenario: str | Scenario = "paper-arena",
     *,
@@ -161,7 +161,10 @@ def run_batched_episodes(
     ``n_arenas`` at a time on one core; an arena that ends restarts with the next seed.
 
     Args:
-        policy: a hand-written policy's name (:data:`~.policies.POLICIES`).
+        policy: a hand-written policy's name (:data:`~.policies.POLICIES`), or a learned
+            one, ``"ppo:PATH"`` or ``"ppo-shielded:PATH"`` (sampled, with each arena's own
+            noise; the env gets the observation options the model was trained with), or a
+            function of the core to its array policy (``reset``, ``act_array``).
         seeds: the episodes' seeds.
         scenario: the scenario (or see ``scenarios``).
         n_arenas: episodes side by side.
@@ -199,8 +202,20 @@ def run_batched_episodes(
             raise ValueError(f"scenarios must be one per seed: {len(scenarios)} for "
                              f"{len(seeds)} seeds")
         scenario = scenarios[0]
+    learned = isinstance(policy, str) and ":" in policy
+    if learned:
+        from .policies.sb3 import OBSERVATION_OPTIONS, learned_array_policy, trained_observation
+
+        trained = trained_observation(policy.partition(":")[2])
+        for name in OBSERVATION_OPTIONS:
+            options.setdefault(name, trained[name])
     batch = batched_env(scenario, min(int(n_arenas), len(seeds)), **options)
-    driver = make_array_policy(policy, batch, preset, **dict(policy_params or {}))
+    if callable(policy):
+        driver: Any = policy(batch)
+    elif learned:
+        driver = learned_array_policy(policy, batch, **dict(policy_params or {}))
+    else:
+        driver = make_array_policy(policy, batch, preset, **dict(policy_params or {}))
     A = batch.n_arenas
     results: list[dict[str, Any] | None] = [None] * len(seeds)
     running = np.full(A, -1)  # the episode (index into seeds) each arena runs

@@ -8,7 +8,9 @@ table in the env's docstring (:func:`observation_table`, checked by a test) all 
 from it, so that the layout is written once.
 
 Two fields repeat: ``neighbours`` once per neighbour (k of them, ``k_neighbours``) and
-``laser`` once per beam (B, only with the ``laser`` option: absent when B = 0).
+``laser`` once per beam (B, only with the ``laser`` option: absent when B = 0). The memory
+fields (``repeat="M"``) are there only with the ``memory`` option: what a real robot can
+compute from its own readings and what it is told (:mod:`~swarmsearch_env.memory`).
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ class ObsField:
     low: Bound | tuple[Bound, ...]
     high: Bound | tuple[Bound, ...]
     description: str
-    repeat: str | None = None  # None, "k" (per neighbour) or "B" (per laser beam)
+    # None, "k" (per neighbour), "B" (per laser beam) or "M" (once, with the memory option)
+    repeat: str | None = None
 
 
 OBSERVATION_FIELDS: tuple[ObsField, ...] = (
@@ -60,7 +63,19 @@ OBSERVATION_FIELDS: tuple[ObsField, ...] = (
     ObsField("time_remaining", 1, 0.0, 1.0, "fraction of max_time left, 1 -> 0"),
     ObsField("laser", 1, 0.0, "laser_range",
              "with ``laser=True`` only: the B laser ranges, m, beam 0 first", repeat="B"),
+    ObsField("since_swarm_best", 1, 0.0, 1.0,
+             "memory: s since the swarm best it knows improved, / 30, <= 1", repeat="M"),
+    ObsField("since_self_best", 1, 0.0, 1.0,
+             "memory: s since its own best improved, / 30, <= 1", repeat="M"),
+    ObsField("fitness_history", 4, -INF, INF,
+             "memory: its fitness 1, 2, 4, 8 s ago minus now", repeat="M"),
+    ObsField("displacement", 2, -INF, INF,
+             "memory: its position estimate now minus 5 s ago, m", repeat="M"),
+    ObsField("visits", 9, 0.0, 1.0,
+             "memory: s spent in the 3 x 3 cells of 0.5 m round it, / 20, <= 1",
+             repeat="M"),
 )
+MEMORY_FIELDS = tuple(f.name for f in OBSERVATION_FIELDS if f.repeat == "M")
 FIELDS_BY_NAME: dict[str, ObsField] = {f.name: f for f in OBSERVATION_FIELDS}
 
 
@@ -69,16 +84,21 @@ def _count(f: ObsField, k: int, beams: int) -> int:
     return {"k": k, "B": beams}.get(f.repeat, 1) if f.repeat else 1
 
 
-def _present(f: ObsField, beams: int) -> bool:
-    return f.repeat != "B" or beams > 0
+def _present(f: ObsField, beams: int, memory: bool) -> bool:
+    if f.repeat == "B":
+        return beams > 0
+    return f.repeat != "M" or memory
 
 
-def observation_layout(k_neighbours: int = 4, laser_beams: int = 0) -> dict[str, slice]:
-    """Names of the slices of one robot's observation vector (``laser`` only with beams).
+def observation_layout(k_neighbours: int = 4, laser_beams: int = 0,
+                       memory: bool = False) -> dict[str, slice]:
+    """Names of the slices of one robot's observation vector (``laser`` only with beams,
+    the memory fields only with ``memory``).
 
     Args:
         k_neighbours: k, the neighbours in the observation.
         laser_beams: B, the laser ranges appended (0: no laser).
+        memory: whether the memory fields (:data:`MEMORY_FIELDS`) are appended.
 
     Returns:
         Field name -> its slice, in the order of :data:`OBSERVATION_FIELDS` (the table
@@ -87,16 +107,16 @@ def observation_layout(k_neighbours: int = 4, laser_beams: int = 0) -> dict[str,
     k, beams = int(k_neighbours), int(laser_beams)
     layout, start = {}, 0
     for f in OBSERVATION_FIELDS:
-        if _present(f, beams):
+        if _present(f, beams, bool(memory)):
             stop = start + f.size * _count(f, k, beams)
             layout[f.name] = slice(start, stop)
             start = stop
     return layout
 
 
-def observation_size(k_neighbours: int = 4, laser_beams: int = 0) -> int:
-    """The length of one robot's observation vector (25 + 5 k + B)."""
-    return max(s.stop for s in observation_layout(k_neighbours, laser_beams).values())
+def observation_size(k_neighbours: int = 4, laser_beams: int = 0, memory: bool = False) -> int:
+    """The length of one robot's observation vector (25 + 5 k + B, + 17 with memory)."""
+    return max(s.stop for s in observation_layout(k_neighbours, laser_beams, memory).values())
 
 
 def layout_size(layout: Mapping[str, slice]) -> int:
@@ -105,7 +125,7 @@ def layout_size(layout: Mapping[str, slice]) -> int:
 
 
 def observation_bounds(k_neighbours: int, laser_beams: int, *, ir_range: float,
-                       laser_range: float = INF, span: float = INF
+                       laser_range: float = INF, span: float = INF, memory: bool = False
                        ) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) float32 bounds of one robot's observation, as the table gives them.
 
@@ -115,7 +135,7 @@ def observation_bounds(k_neighbours: int, laser_beams: int, *, ir_range: float,
     named = {"ir_range": ir_range, "laser_range": laser_range, "span2": 2 * span,
              "-span2": -2 * span}
     k, beams = int(k_neighbours), int(laser_beams)
-    layout = observation_layout(k, beams)
+    layout = observation_layout(k, beams, memory)
     size = layout_size(layout)
     low = np.full(size, -np.inf, dtype=np.float32)
     high = np.full(size, np.inf, dtype=np.float32)
@@ -129,28 +149,32 @@ def observation_bounds(k_neighbours: int, laser_beams: int, *, ir_range: float,
     return low, high
 
 
-def _offset(const: int, per_k: int) -> str:
-    return f"{const}+{per_k}k" if per_k else str(const)
+def _offset(const: int, per_k: int, beams: bool = False) -> str:
+    text = f"{const}+{per_k}k" if per_k else str(const)
+    return text + "+B" if beams else text
 
 
 def observation_table() -> str:
     """The Markdown table of the layout (slice, name, meaning), as the env's docstring shows it.
 
-    Slices are written in terms of k (neighbours) and B (laser beams).
+    Slices are written in terms of k (neighbours) and B (laser beams; the memory fields
+    follow the laser's, and start at 25+5k without it).
     """
     rows = ["| slice | name | meaning |", "|---|---|---|"]
-    const, per_k = 0, 0
+    const, per_k, after_b = 0, 0, False
     for f in OBSERVATION_FIELDS:
-        start = _offset(const, per_k)
+        start = _offset(const, per_k, after_b)
         if f.repeat == "k":
             per_k += f.size
-        elif f.repeat != "B":
+        elif f.repeat == "B":
+            after_b = True
+        else:
             const += f.size
         if f.repeat == "B":
             where = f"{start}:{start}+B"
-        elif f.size == 1 and f.repeat is None:
+        elif f.size == 1 and f.repeat in (None, "M"):
             where = start
         else:
-            where = f"{start}:{_offset(const, per_k)}"
+            where = f"{start}:{_offset(const, per_k, after_b)}"
         rows.append(f"| {where} | {f.name} | {f.description} |")
     return "\n".join(rows)

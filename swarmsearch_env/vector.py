@@ -62,10 +62,12 @@ except ImportError as exc:
 
 from .config import EnvConfig, split_options
 from .core import (
+    GENERATED,
     SwarmCore,
     action_array,
     action_limits,
     draw_random_layout,
+    layout_family,
     resolve_scenario,
     scale_actions,
     unit_action_space,
@@ -104,7 +106,8 @@ class LayoutPool:
     """
 
     def __init__(self, size: int, n_robots: int, max_time: float | None = None, *,
-                 seed: int | None = None, refresh: float = 0.1, field: str = "distance") -> None:
+                 seed: int | None = None, refresh: float = 0.1, field: str = "distance",
+                 family: str = "boxes") -> None:
         """``max_time`` (if given) is written into the layouts' timing; the envs that play
         them do not need it (their time limit is their config's)."""
         if size < 1 or not 0.0 <= refresh <= 1.0:
@@ -112,12 +115,14 @@ class LayoutPool:
         self.n_robots = n_robots
         self.max_time = max_time
         self.field = field  # random_layout's field of the layouts
+        self.family = family  # their generator (config.LAYOUT_FAMILIES)
         self.refresh = refresh
         self.rng = np.random.default_rng(seed)
         self.layouts = [self._build() for _ in range(size)]
 
     def _build(self) -> Scenario:
-        return draw_random_layout(self.rng, self.n_robots, self.max_time, self.field)
+        return draw_random_layout(self.rng, self.n_robots, self.max_time, self.field,
+                                  self.family)
 
     def draw(self) -> Scenario:
         """One layout of the pool (renewed first with probability ``refresh``)."""
@@ -333,9 +338,13 @@ def make_vec_env(
         # the pool draws the layouts (and their field); the core plays what it serves
         n_robots = cfg.n_robots or len(resolve_scenario(
             scenario if isinstance(scenario, str | Scenario) else scenario[0], cfg).robots)
-        pool = LayoutPool(layout_pool, n_robots, seed=seed, field=cfg.layout_field)
+        family = layout_family(scenario if isinstance(scenario, str) else None, cfg)
+        pool = LayoutPool(layout_pool, n_robots, seed=seed, field=cfg.layout_field,
+                          family=family)
         layouts = pool.draw
-        cfg = cfg.replace(randomize_layout=False, layout_field="distance")
+        cfg = cfg.replace(randomize_layout=False, layout_field="distance", layout_family="boxes")
+        if isinstance(scenario, str) and scenario in GENERATED:
+            scenario = "random"  # the pool serves the family's layouts
     core = SwarmCore(scenario, cfg, n_arenas, layouts=layouts, real_robots=real_robots,
                      proxy_mode=proxy_mode, proxy_options=proxy_options)
     venv = SwarmVecEnv(core, normalize_actions=normalize_actions, render_mode=render_mode,

@@ -24,6 +24,8 @@ BAD_VALUES = {
     "full_electrical": [1, None],
     "dead_agents": ["drop", None],
     "laser": [1, "yes", None],
+    "memory": [1, "yes", None],
+    "layout_family": ["mazes", "", None],
 }
 
 

@@ -77,7 +77,7 @@ def test_every_field_has_bounds_for_its_unit_and_a_description() -> None:
     for f in OBSERVATION_FIELDS:
         for bound in (f.low, f.high):
             assert not isinstance(bound, tuple) or len(bound) == f.size, f.name
-        assert f.description and f.repeat in (None, "k", "B")
+        assert f.description and f.repeat in (None, "k", "B", "M")
     low, high = observation_bounds(4, 5, ir_range=0.3, laser_range=4.0, span=3.0)
     assert np.all(low <= high)
 

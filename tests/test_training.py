@@ -235,3 +235,58 @@ def test_the_evaluation_table_says_the_training_machine_as_it_was(tmp_path) -> N
     line = evaluate.budget_line(tmp_path / "model.zip")
     assert "-core machine" not in line
     assert f"not recorded; this one has {os.cpu_count()}" in line
+
+
+def test_a_stopped_run_resumes_where_it_stopped(tmp_path) -> None:
+    first = train(tiny_config(tmp_path, timesteps=768, eval_every=384, checkpoint_every=384))
+    assert first["timesteps"] == 768 and first["finished"]
+    evaluations = (tmp_path / "eval.jsonl").read_text().splitlines()
+    again = train(tiny_config(tmp_path, timesteps=1536, eval_every=384, checkpoint_every=384),
+                  resume=True)
+    assert again["timesteps"] == 1536  # on from 768, not from 0
+    assert again["train_wall_time"] >= first["train_wall_time"]
+    later = (tmp_path / "eval.jsonl").read_text().splitlines()
+    assert later[:len(evaluations)] == evaluations  # kept, and appended to
+    assert [json.loads(x)["timesteps"] for x in later[len(evaluations):]][0] > 768
+    assert (tmp_path / "checkpoints" / "ppo_1536_steps.zip").exists()
+    model = PPO.load(tmp_path / "model.zip")
+    assert model.num_timesteps == 1536
+
+
+def test_resume_refuses_another_configuration_naming_the_field(tmp_path) -> None:
+    train(tiny_config(tmp_path, timesteps=384, eval_every=0, checkpoint_every=0))
+    with pytest.raises(ValueError, match="learning_rate = 0.0003.*0.001"):
+        train(tiny_config(tmp_path, timesteps=768, learning_rate=1e-3), resume=True)
+    with pytest.raises(ValueError, match="memory"):
+        train(tiny_config(tmp_path, timesteps=768, memory=True), resume=True)
+    with pytest.raises(FileNotFoundError, match="no run"):
+        train(tiny_config(tmp_path / "elsewhere", timesteps=768), resume=True)
+
+
+def test_max_minutes_caps_the_whole_run_evaluation_included(tmp_path) -> None:
+    import time
+
+    began = time.monotonic()
+    summary = train(tiny_config(tmp_path, timesteps=10_000_000, max_minutes=0.05,
+                                eval_every=384))
+    elapsed = time.monotonic() - began
+    assert not summary["finished"]
+    assert elapsed < 0.05 * 60 + 8.0  # the cap, plus setup and the last rollout and save
+    assert PPO.load(tmp_path / "model.zip").num_timesteps < 10_000_000
+
+
+def test_a_model_for_another_observation_is_refused_naming_the_option(tmp_path) -> None:
+    train(tiny_config(tmp_path, timesteps=128, eval_every=0, checkpoint_every=0, memory=True))
+    with pytest.raises(ValueError, match=r"memory=True \(this env: False\).*memory=True"):
+        load_sb3_policy(tmp_path / "model.zip", parallel_env("open-arena", n_robots=3))
+    with pytest.raises(ValueError, match="k_neighbours=4 .this env: 2"):
+        load_sb3_policy(tmp_path / "model.zip",
+                        parallel_env("open-arena", n_robots=3, memory=True, k_neighbours=2))
+    policy = load_sb3_policy(tmp_path / "model.zip",
+                             parallel_env("open-arena", n_robots=3, memory=True))
+    assert policy.name == "ppo"
+
+
+def test_an_unknown_layout_family_lists_the_valid_ones() -> None:
+    with pytest.raises(ValueError, match="boxes, traps, traps-heldout"):
+        TrainConfig(scenario="random", layout_family="mazes")

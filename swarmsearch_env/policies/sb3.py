@@ -40,7 +40,8 @@ class SB3Policy(Policy):
         obs_shape = tuple(model.observation_space.shape)
         if obs_shape != (env.obs_size,):
             raise ValueError(f"the model observes {obs_shape}, the env gives ({env.obs_size},): "
-                             "train with the same k_neighbours")
+                             "make the env with the options the model was trained with "
+                             "(k_neighbours, laser, memory; see trained_observation)")
         if max_speed is not None and not max_speed > 0:
             raise ValueError(f"max_speed must be positive, got {max_speed}")
         self.model = model
@@ -119,6 +120,99 @@ class ShieldedPolicy(SwarmPolicy):
         return np.column_stack([c * body[:, 0] - s * body[:, 1], s * body[:, 0] + c * body[:, 1]])
 
 
+class LearnedArrayPolicy(ShieldedPolicy):
+    """A model driving A arenas x N robots at once (``act_array``), under the avoidance layer
+    (``shielded``) or not: one network call a step for every robot of every arena.
+
+    Sampled actions (``deterministic=False``) take their noise from each arena's own
+    generator (seeded by :meth:`reset`, as the hand-written policies' numbers are), so an
+    episode does not depend on the arenas beside it, up to the network's float rounding in
+    batches of another size.
+    """
+
+    name: ClassVar[str] = "ppo"
+
+    def __init__(self, model: Any, env: Any, *, shielded: bool = True,
+                 deterministic: bool = False, motion: MotionConfig | None = None,
+                 max_speed: float | None = None) -> None:
+        super().__init__(None, env, motion)
+        obs_shape = tuple(model.observation_space.shape)
+        if obs_shape != (env.obs_size,):
+            raise ValueError(f"the model observes {obs_shape}, the env gives ({env.obs_size},)"
+                             ": make the env with the options the model was trained with "
+                             "(k_neighbours, laser, memory; see trained_observation)")
+        self.model = model
+        self.shielded = shielded
+        self.deterministic = deterministic
+        self.max_speed = max_speed
+        self.limits = action_limits(env)
+        space = model.action_space
+        self.normalized = bool(np.allclose(space.low, -1.0) and np.allclose(space.high, 1.0))
+        self.space_low = np.asarray(space.low, dtype=np.float64)
+        self.space_high = np.asarray(space.high, dtype=np.float64)
+
+    def actions(self, flat: np.ndarray) -> np.ndarray:
+        """(n, 3) commands (m/s, rad/s) of (n, obs) observations: the distribution's mode,
+        or a sample with this arena's noise."""
+        import torch
+
+        with torch.no_grad():
+            dist = self.model.policy.get_distribution(torch.as_tensor(flat, dtype=torch.float32))
+            mean = dist.distribution.mean.numpy().astype(np.float64)
+            std = dist.distribution.stddev.numpy().astype(np.float64)
+        if not self.deterministic:
+            noise = self.draw(np.arange(self.n), lambda g, n: g.standard_normal((n, 3)))
+            mean = mean + std * noise
+        action = np.clip(mean, self.space_low, self.space_high)
+        return scale_actions(action, self.limits) if self.normalized else action
+
+    def act_array(self, observations: np.ndarray, active: np.ndarray | None = None
+                  ) -> np.ndarray:
+        A, N = self.n_arenas, self.robots_per_arena
+        obs = np.asarray(observations, dtype=np.float32)
+        if not self._was_reset:
+            self.reset(None)
+        commands = self.actions(obs.reshape(A * N, -1)).reshape(A, N, 3)
+        if self.shielded:
+            self.propose(commands)
+            return super().act_array(obs, active)
+        if self.max_speed is not None:
+            speed = np.linalg.norm(commands[..., :2], axis=-1, keepdims=True)
+            commands[..., :2] *= np.minimum(1.0, self.max_speed / np.maximum(speed, 1e-12))
+        mask = np.any(obs != 0, axis=-1) if active is None else np.asarray(active, bool)
+        self._tick()
+        return np.where(mask[..., None], commands, 0.0).astype(np.float32)
+
+
+def learned_array_policy(spec: str, env: Any, *, deterministic: bool = False,
+                         max_speed: float | None = None) -> LearnedArrayPolicy:
+    """The :class:`LearnedArrayPolicy` of ``"ppo:PATH"`` or ``"ppo-shielded:PATH"`` (a file
+    or a shipped model's name) for the arenas of ``env`` (a core), checked against the
+    observation the model was trained on."""
+    import stable_baselines3 as sb3
+
+    kind, _, where = spec.partition(":")
+    shielded = kind.endswith("-shielded")
+    algo = kind.removesuffix("-shielded")
+    if algo not in ALGORITHMS or not where:
+        raise ValueError(f"a learned policy is ALGO:PATH or ALGO-shielded:PATH with ALGO one "
+                         f"of {list(ALGORITHMS)}, got {spec!r}")
+    path = Path(where)
+    if not path.exists():
+        shipped = shipped_models()
+        if where not in shipped:
+            raise FileNotFoundError(f"no model file at {path}, and no model of that name ships "
+                                    f"with the package (shipped: {sorted(shipped)})")
+        path = shipped[where]
+    check_observation(trained_observation(path), env, path)
+    model = getattr(sb3, algo.upper()).load(str(path), device="cpu")
+    motion = MotionConfig() if max_speed is None else MotionConfig(max_speed=max_speed)
+    policy = LearnedArrayPolicy(model, env, shielded=shielded, deterministic=deterministic,
+                                motion=motion, max_speed=max_speed)
+    policy.name = kind  # type: ignore[misc]  # "ppo" or "ppo-shielded", as in the tables
+    return policy
+
+
 def shielded_vec_env(venv: Any, motion: MotionConfig | None = None) -> Any:
     """``venv`` (a :class:`~swarmsearch_env.vector.SwarmVecEnv`, normalised actions) with every
     slot's action passed through the shield, on the core's arrays.
@@ -177,6 +271,46 @@ def shipped_models() -> dict[str, Path]:
             if (d / "model.zip").exists()}
 
 
+OBSERVATION_OPTIONS = ("k_neighbours", "laser", "memory")  # EnvConfig fields of the layout
+
+
+def trained_observation(path: str | Path) -> dict[str, Any]:
+    """The observation options a model file was trained with (from the ``config.json``
+    beside it; a model without one, or from before the record, gets the defaults):
+    ``k_neighbours``, ``laser``, ``memory`` and the swarm size ``n_robots`` (None: unknown).
+    Build the env of a model with these (``parallel_env(..., memory=...)``)."""
+    path = Path(path)
+    if not path.exists() and str(path) in shipped_models():
+        path = shipped_models()[str(path)]
+    config = path.parent / "config.json"
+    record = json.loads(config.read_text()) if config.exists() else {}
+    seen = dict(record.get("observation") or {})
+    defaults = {"k_neighbours": 4, "laser": False, "memory": False,
+                "n_robots": record.get("n_robots")}
+    return {name: seen.get(name, value) for name, value in defaults.items()}
+
+
+def check_observation(trained: dict[str, Any], env: Any, path: Any) -> None:
+    """ValueError naming each observation option in which ``env`` differs from what the
+    model at ``path`` was trained on; a warning for another swarm size (the layout is the
+    same, but the model has not seen it)."""
+    config = getattr(env, "config", None)
+    if config is None:
+        return
+    wrong = [f"{name}={trained[name]!r} (this env: {getattr(config, name)!r})"
+             for name in OBSERVATION_OPTIONS if getattr(config, name) != trained[name]]
+    if wrong:
+        fix = ", ".join(f"{name}={trained[name]!r}" for name in OBSERVATION_OPTIONS
+                        if getattr(config, name) != trained[name])
+        raise ValueError(f"the model {path} was trained on another observation: "
+                         f"{'; '.join(wrong)}; make the env with {fix}")
+    robots = len(getattr(env, "possible_agents", ()) or ()) or getattr(env, "n_robots", None)
+    if trained.get("n_robots") and robots and robots != trained["n_robots"]:
+        warnings.warn(f"the model {path} was trained with {trained['n_robots']} robots, this "
+                      f"env has {robots}: the observation is the same, the swarm is not",
+                      stacklevel=3)
+
+
 def load_sb3_policy(path: str | Path, env: Any, *, algo: str = "ppo",
                     deterministic: bool = True, max_speed: float | None = None,
                     shielded: bool = False) -> SB3Policy | ShieldedPolicy:
@@ -210,6 +344,7 @@ def load_sb3_policy(path: str | Path, env: Any, *, algo: str = "ppo",
         path = shipped[str(path)]
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; known: {list(ALGORITHMS)}")
+    check_observation(trained_observation(path), env, path)
     model = getattr(sb3, algo.upper()).load(str(path), device="cpu")
     config = path.parent / "config.json"
     if not shielded and config.exists() and json.loads(config.read_text()).get("shield"):
