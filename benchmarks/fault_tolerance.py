@@ -10,6 +10,7 @@ least 90 % of runs when half the swarm drops out. Resumable (re-run to finish).
     python benchmarks/fault_tolerance.py --seeds 10            # a quicker look
     python benchmarks/fault_tolerance.py --arenas 8            # 8 episodes a core, side by side
     python benchmarks/fault_tolerance.py --throughput          # episodes/s, local vs Ray
+    python benchmarks/fault_tolerance.py --policies mechanical-pso ppo-shielded:traps-mem
 """
 
 from __future__ import annotations
@@ -40,13 +41,14 @@ def build_spec(args: argparse.Namespace) -> Any:
     data: dict[str, Any] = {
         "name": spec.name,
         "grid": {"scenario": list(spec.scenarios), "n_robots": args.n_robots,
-                 "policy": list(spec.policies), "fault_kind": "dropout",
+                 "policy": list(args.policies or spec.policies), "fault_kind": "dropout",
                  "fault_fraction": args.fractions},
         "seeds": args.seeds,
         "max_time": args.max_time,
         "layout": spec.layout,
         "fault_window": args.window,
-        "policy_params": {k: dict(v) for k, v in spec.policy_params.items()},
+        "policy_params": {k: dict(v) for k, v in spec.policy_params.items()
+                          if k in (args.policies or spec.policies)},
     }
     return sweep_spec_from_dict(data, f"{SPEC} (with the script's arguments)")
 
@@ -106,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
                         metavar=("T0", "T1"), help="random dropout times, s")
     parser.add_argument("--n-robots", type=int, nargs="+", default=[8, 16])
     parser.add_argument("--fractions", type=float, nargs="+", default=[0.0, 0.25, 0.5, 0.75])
+    parser.add_argument("--policies", nargs="+", default=None,
+                        help="instead of the spec's: names, or learned models "
+                             "(ppo:PATH, ppo-shielded:PATH)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--backend", choices=["local", "ray"], default="local")
     parser.add_argument("--arenas", type=int, default=1,

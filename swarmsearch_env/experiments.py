@@ -204,11 +204,10 @@ def run_batched_episodes(
         scenario = scenarios[0]
     learned = isinstance(policy, str) and ":" in policy
     if learned:
-        from .policies.sb3 import OBSERVATION_OPTIONS, learned_array_policy, trained_observation
+        from .policies.sb3 import learned_array_policy, learned_env_options
 
-        trained = trained_observation(policy.partition(":")[2])
-        for name in OBSERVATION_OPTIONS:
-            options.setdefault(name, trained[name])
+        for name, value in learned_env_options(policy).items():
+            options.setdefault(name, value)
     batch = batched_env(scenario, min(int(n_arenas), len(seeds)), **options)
     if callable(policy):
         driver: Any = policy(batch)

@@ -192,8 +192,12 @@ def task_env_config(params: Mapping[str, Any]) -> EnvConfig:
     Raises:
         ValueError: for a bad option value (naming the field).
     """
+    from .policies.sb3 import learned_env_options
+
     fields, _ = split_options(params["env_options"])
-    return EnvConfig.build(max_time=params["max_time"], **fields)
+    # a learned policy's env observes as the model was trained, unless the sweep says otherwise
+    learned = learned_env_options(str(params.get("policy", "")))
+    return EnvConfig.build(max_time=params["max_time"], **{**learned, **fields})
 
 
 def task_key(params: Mapping[str, Any]) -> str:
@@ -441,6 +445,14 @@ def _check_policy(name: str, params: Mapping[str, Any]) -> None:
     if name.startswith(_IMPORT_PREFIX):
         _import_factory(name)
         return
+    from .policies.sb3 import is_learned, shipped_models
+
+    if is_learned(name):
+        where = name.partition(":")[2]
+        if not Path(where).exists() and where not in shipped_models():
+            raise ValueError(f"no model file at {where}, and no model of that name ships with "
+                             f"the package (shipped: {sorted(shipped_models())})")
+        return
     from .policies import make_config
 
     make_config(name, **params)
@@ -609,11 +621,14 @@ def run_job(tasks: Sequence[Mapping[str, Any]], arenas: int | None = None
 
 
 def _batchable(params: Mapping[str, Any]) -> bool:
-    """Whether a cell's episodes can share a core: a hand-written policy, simulated robots."""
+    """Whether a cell's episodes can share a core: a hand-written or learned policy (not an
+    imported one), simulated robots."""
     from .policies import POLICIES
+    from .policies.sb3 import is_learned
 
     _, plumbing = split_options(params["env_options"])
-    return params["policy"] in POLICIES and not plumbing
+    policy = params["policy"]
+    return (policy in POLICIES or is_learned(policy)) and not plumbing
 
 
 JOB_ROUNDS = 4  # a job holds up to this many arenas' worth of episodes

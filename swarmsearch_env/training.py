@@ -338,6 +338,25 @@ class CriticWarmup(BaseCallback):
         return True
 
 
+class StateCallback(BaseCallback):
+    """Writes ``state.json`` (agent-steps, wall time of all sittings) at every checkpoint, so
+    that a run killed between checkpoints resumes with its wall time counted."""
+
+    def __init__(self, out: Path, state: dict[str, Any], every: int, start: float) -> None:
+        super().__init__()
+        self.out, self.state, self.every, self.start = out, state, every, start
+        self.before = float(state["wall_time"])
+        self.next = 0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.next:
+            self.next = (self.num_timesteps // self.every + 1) * self.every
+            state = {**self.state, "timesteps": int(self.num_timesteps),
+                     "wall_time": self.before + time.perf_counter() - self.start}
+            (self.out / "state.json").write_text(json.dumps(state, indent=2) + "\n")
+        return True
+
+
 class SwarmEvalCallback(BaseCallback):
     """Every ``every`` agent-steps: evaluate the current model as a swarm policy, keep the best.
 
@@ -587,6 +606,8 @@ def train(config: TrainConfig, resume: bool = False) -> dict[str, Any]:
         callbacks.append(CheckpointCallback(max(config.checkpoint_every // slots, 1),
                                             str(out / "checkpoints"), name_prefix=config.algo,
                                             save_vecnormalize=True))
+    if config.checkpoint_every > 0:
+        callbacks.append(StateCallback(out, state, config.checkpoint_every, start))
     if config.critic_warmup and checkpoint is None:
         callbacks.append(CriticWarmup(config.critic_warmup))
     if config.max_minutes is not None:

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
@@ -62,3 +63,32 @@ def test_the_arena_equivalence_check_compares_every_metric() -> None:
     result = check.compare("paper-arena", "mechanical-pso", [0, 1, 2], 2, 3.0)
     assert result["episodes"] == 3
     assert result["episodes_differing"] <= 3 and result["largest_difference"] < 1e-6
+
+
+def test_the_learned_report_pools_seeds_and_bootstraps_the_iqm(tmp_path: Path) -> None:
+    import json
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for layout in ("hard-a", "hard-b", "hard-c"):
+        for policy, rate in (("mechanical-pso", 0.9), ("ppo-shielded:m/s0/model.zip", 0.5),
+                             ("ppo-shielded:m/s1/model.zip", 1.0)):
+            for seed in range(20):
+                ok = bool(rng.random() < rate)
+                rows.append({"layout": layout, "policy": policy, "seed": seed, "success": ok,
+                             "search_time": 30.0 if ok else 120.0, "max_time": 120.0,
+                             "collisions": 1.0, "frozen": 0})
+    episodes = tmp_path / "episodes.jsonl"
+    episodes.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "learned_report.py"
+    out = subprocess.run([sys.executable, str(script), "--episodes", str(episodes),
+                          "--group", "learned=m/*/model.zip", "--reps", "200",
+                          "--out", str(tmp_path / "report")],
+                         capture_output=True, text=True, check=True).stdout
+    assert "| hard-a | learned | 2 | 40 |" in out  # two seeds pooled
+    iqm = json.loads((tmp_path / "report" / "iqm.json").read_text())
+    assert set(iqm) == {"mechanical-pso", "learned"}
+    for v in iqm.values():
+        assert 0.0 <= v["low"] <= v["iqm"] <= v["high"] <= 1.0
+        assert v["tasks"] == 3
+    assert iqm["learned"]["runs"] == 40

@@ -640,3 +640,29 @@ def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> 
         run_sweep(spec, tmp_path / "c.jsonl", workers=1, progress=False, arenas=0)
     with pytest.raises(ValueError, match="arenas"):
         run_job(jobs[0], 0)
+
+
+def test_a_learned_policy_sweeps_in_its_own_observation_side_by_side(tmp_path: Path) -> None:
+    import dataclasses as dc
+
+    from swarmsearch_env.training import TrainConfig, train
+
+    model = tmp_path / "model"
+    config = TrainConfig(scenario="open-arena", n_robots=3, arenas=2, timesteps=128, n_steps=64,
+                         batch_size=128, n_epochs=1, net_arch=(16,), max_time=5.0,
+                         eval_every=0, checkpoint_every=0, progress=False, out=str(model),
+                         memory=True, shield=True)
+    train(dc.replace(config))
+    policy = f"ppo-shielded:{model / 'model.zip'}"
+    d = spec_dict(seeds=4)
+    d["grid"] = {**d["grid"], "policy": [policy], "n_robots": [3]}
+    spec = sweep_spec_from_dict(d)
+    one = run_sweep(spec, tmp_path / "one.jsonl", workers=1, progress=False)
+    assert one.errors == 0 and one.ran == 8  # the env observed with memory, as trained
+    side = run_sweep(spec, tmp_path / "side.jsonl", workers=1, progress=False, arenas=4)
+    assert side.errors == 0
+    assert {r["key"] for r in side.rows} == {r["key"] for r in one.rows}
+    bad = spec_dict()
+    bad["grid"] = {**bad["grid"], "policy": ["ppo:/no/such/model.zip"]}
+    with pytest.raises(SweepSpecError, match="no model file"):
+        sweep_spec_from_dict(bad)

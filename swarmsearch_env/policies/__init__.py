@@ -155,7 +155,8 @@ def make_policy(name: str, env: Any, preset: str | None = None, **params: Any) -
 
     Args:
         name: a key of :data:`POLICIES`, or ``"ppo:PATH"`` (a2c, sac, td3) for a
-            stable-baselines3 model (a file, or a model shipped with the package).
+            stable-baselines3 model (a file, or a model shipped with the package);
+            ``"ppo-shielded:PATH"`` puts it under the avoidance layer.
         env: the PettingZoo env (or anything :meth:`~.base.SwarmSpec.of` takes).
         preset: a key of :data:`PRESETS` for that policy (e.g. ``"paper"`` for mechanical
             PSO), setting the config first.
@@ -165,11 +166,15 @@ def make_policy(name: str, env: Any, preset: str | None = None, **params: Any) -
         The policy; ``reset(seed)`` then ``act(observations)``.
     """
     algo, sep, path = name.partition(":")
+    shielded = algo.endswith("-shielded")
+    algo = algo.removesuffix("-shielded")
     if sep and algo in ("ppo", "a2c", "sac", "td3"):
         if preset is not None:
             raise ValueError(f"presets are for the hand-written policies, not {name!r}")
         from .sb3 import load_sb3_policy
 
+        if shielded:
+            params = {**params, "shielded": True}
         return load_sb3_policy(path, env, algo=algo, **params)
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; known: {sorted(POLICIES)} or "

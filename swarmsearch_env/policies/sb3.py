@@ -276,18 +276,37 @@ OBSERVATION_OPTIONS = ("k_neighbours", "laser", "memory")  # EnvConfig fields of
 
 def trained_observation(path: str | Path) -> dict[str, Any]:
     """The observation options a model file was trained with (from the ``config.json``
-    beside it; a model without one, or from before the record, gets the defaults):
+    beside it, or in the run folder above a checkpoint; a model without one, or from before
+    the record, gets the defaults):
     ``k_neighbours``, ``laser``, ``memory`` and the swarm size ``n_robots`` (None: unknown).
     Build the env of a model with these (``parallel_env(..., memory=...)``)."""
     path = Path(path)
     if not path.exists() and str(path) in shipped_models():
         path = shipped_models()[str(path)]
-    config = path.parent / "config.json"
-    record = json.loads(config.read_text()) if config.exists() else {}
+    record = {}
+    for folder in (path.parent, path.parent.parent):  # beside it, or a run's checkpoints/
+        if (folder / "config.json").exists():
+            record = json.loads((folder / "config.json").read_text())
+            break
     seen = dict(record.get("observation") or {})
     defaults = {"k_neighbours": 4, "laser": False, "memory": False,
                 "n_robots": record.get("n_robots")}
     return {name: seen.get(name, value) for name, value in defaults.items()}
+
+
+def is_learned(spec: str) -> bool:
+    """Whether a policy name is a learned model's (``ALGO:PATH``, ``ALGO-shielded:PATH``)."""
+    algo, sep, _ = spec.partition(":")
+    return bool(sep) and algo.removesuffix("-shielded") in ALGORITHMS
+
+
+def learned_env_options(spec: str) -> dict[str, Any]:
+    """The env options a policy name needs: a learned model's observation options
+    (:data:`OBSERVATION_OPTIONS`, as it was trained), none for a hand-written policy."""
+    if not is_learned(spec):
+        return {}
+    trained = trained_observation(spec.partition(":")[2])
+    return {name: trained[name] for name in OBSERVATION_OPTIONS}
 
 
 def check_observation(trained: dict[str, Any], env: Any, path: Any) -> None:
