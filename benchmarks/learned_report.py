@@ -168,8 +168,10 @@ def fmt(x: float | None, digits: int = 1) -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", nargs="+", required=True)
-    p.add_argument("--group", nargs="*", default=[], help="NAME=GLOB of model paths")
-    p.add_argument("--runs", nargs="*", default=[], help="NAME=GLOB of training run folders")
+    p.add_argument("--group", nargs="*", action="extend", default=[],
+                   help="NAME=GLOB of model paths (repeatable)")
+    p.add_argument("--runs", nargs="*", action="extend", default=[],
+                   help="NAME=GLOB of training run folders (repeatable)")
     p.add_argument("--baseline", default="mechanical-pso")
     p.add_argument("--iqm-layouts", nargs="*", default=None,
                    help="the scenarios of the IQM (default: those starting with hard-)")

@@ -47,13 +47,15 @@ def _policy_names() -> tuple[list[str], tuple[str, ...]]:
 def _policy_listing() -> str:
     names, algorithms = _policy_names()
     return (f"{', '.join(names)}, or ppo:PATH for a trained model (PATH: a model.zip or a "
-            f"shipped model's name; also {', '.join(a for a in algorithms if a != 'ppo')})")
+            f"shipped model's name; also {', '.join(a for a in algorithms if a != 'ppo')}; "
+            "ppo-shielded:PATH under the avoidance layer)")
 
 
 def policy_name(text: str) -> str:
     """argparse type of --policy: a registered policy, or ALGO:PATH with a PATH."""
     names, algorithms = _policy_names()
     algo, sep, path = text.partition(":")
+    algo = algo.removesuffix("-shielded")  # ppo-shielded:PATH: under the avoidance layer
     if text in names or (sep and algo in algorithms and path):
         return text
     if sep and algo in algorithms or text in algorithms:
@@ -156,11 +158,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.max_speed is not None:
         policy_options["max_speed"] = args.max_speed
     if args.shielded:
-        if args.policy.partition(":")[0] not in ("ppo", "a2c", "sac", "td3"):
+        if args.policy.partition(":")[0].removesuffix("-shielded") not in (
+                "ppo", "a2c", "sac", "td3"):
             raise SystemExit("--shielded goes with a learned policy (--policy ppo:PATH)")
         policy_options["shielded"] = True
+    env_options = _env_options(args)
+    if ":" in args.policy:  # a learned model: the env observes as it was trained
+        from .policies.sb3 import learned_env_options
+
+        env_options = {**learned_env_options(args.policy), **env_options}
     result = run_and_report(args.scenario, args.policy, args.seed, args.out,
-                            env_options=_env_options(args), policy_options=policy_options,
+                            env_options=env_options, policy_options=policy_options,
                             video=not args.no_video, frame_every=args.frame_every,
                             emulate=emulate, progress=not args.no_progress)
     m = result.metrics

@@ -195,3 +195,14 @@ def test_without_the_rl_extra_the_errors_say_what_to_install() -> None:
     train = subprocess.run([sys.executable, "-c", cases["train-help"]], capture_output=True,
                            text=True, timeout=120, env=env)
     assert train.returncode == 2 and "Traceback" not in train.stderr
+
+
+def test_run_takes_the_shipped_learned_model_in_its_own_observation(tmp_path) -> None:
+    import json
+
+    out = tmp_path / "run"
+    assert main(["run", "--scenario", "paper-arena", "--policy", "ppo-shielded:traps-memory",
+                 "--seed", "0", "--max-time", "3", "--no-video", "--no-progress", "--out",
+                 str(out)]) == 0  # the env is made with memory=True, as the model was trained
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["policy"] == "ppo-shielded" and metrics["time"] > 0.0

@@ -26,6 +26,18 @@ from .base import MotionConfig, ObservationBatch, Policy, SwarmPolicy
 ALGORITHMS = ("ppo", "a2c", "sac", "td3")
 
 
+def check_model(model: Any, env: Any) -> bool:
+    """ValueError unless ``model`` observes ``env``'s observation size; returns whether it acts
+    in normalised actions (``[-1, 1]^3``)."""
+    obs_shape = tuple(model.observation_space.shape)
+    if obs_shape != (env.obs_size,):
+        raise ValueError(f"the model observes {obs_shape}, the env gives ({env.obs_size},): "
+                         "make the env with the options the model was trained with "
+                         "(k_neighbours, laser, memory; see trained_observation)")
+    space = model.action_space
+    return bool(np.allclose(space.low, -1.0) and np.allclose(space.high, 1.0))
+
+
 class SB3Policy(Policy):
     """Acts with an SB3 model; deterministic (the distribution's mode) unless told otherwise.
 
@@ -37,19 +49,13 @@ class SB3Policy(Policy):
 
     def __init__(self, model: Any, env: Any, *, deterministic: bool = True,
                  max_speed: float | None = None) -> None:
-        obs_shape = tuple(model.observation_space.shape)
-        if obs_shape != (env.obs_size,):
-            raise ValueError(f"the model observes {obs_shape}, the env gives ({env.obs_size},): "
-                             "make the env with the options the model was trained with "
-                             "(k_neighbours, laser, memory; see trained_observation)")
+        self.normalized = check_model(model, env)
         if max_speed is not None and not max_speed > 0:
             raise ValueError(f"max_speed must be positive, got {max_speed}")
         self.model = model
         self.deterministic = deterministic
         self.max_speed = max_speed
         self.limits = action_limits(env)
-        space = model.action_space
-        self.normalized = bool(np.allclose(space.low, -1.0) and np.allclose(space.high, 1.0))
 
     def reset(self, seed: int | None = None) -> None:
         """Seed the model's sampling (torch's global generator) when not deterministic."""
@@ -136,18 +142,13 @@ class LearnedArrayPolicy(ShieldedPolicy):
                  deterministic: bool = False, motion: MotionConfig | None = None,
                  max_speed: float | None = None) -> None:
         super().__init__(None, env, motion)
-        obs_shape = tuple(model.observation_space.shape)
-        if obs_shape != (env.obs_size,):
-            raise ValueError(f"the model observes {obs_shape}, the env gives ({env.obs_size},)"
-                             ": make the env with the options the model was trained with "
-                             "(k_neighbours, laser, memory; see trained_observation)")
+        self.normalized = check_model(model, env)
         self.model = model
         self.shielded = shielded
         self.deterministic = deterministic
         self.max_speed = max_speed
         self.limits = action_limits(env)
         space = model.action_space
-        self.normalized = bool(np.allclose(space.low, -1.0) and np.allclose(space.high, 1.0))
         self.space_low = np.asarray(space.low, dtype=np.float64)
         self.space_high = np.asarray(space.high, dtype=np.float64)
 
