@@ -175,8 +175,7 @@ def make_eval_env(scenario: str, index: int, n_robots: int, max_time: float,
 def evaluate(policy: Any, scenario: str, episodes: int, n_robots: int = 8,
              max_time: float = 300.0, layout_field: str = "distance",
              on_episode: Callable[[dict[str, Any]], None] | None = None,
-             memory: bool = False, deadline: float | None = None,
-             layout_family: str = "boxes") -> list[dict[str, Any]]:
+             memory: bool = False, layout_family: str = "boxes") -> list[dict[str, Any]]:
     """Per-episode metrics of ``policy`` on ``episodes`` held-out seeds (and layouts) of a scenario.
 
     Args:
@@ -186,7 +185,6 @@ def evaluate(policy: Any, scenario: str, episodes: int, n_robots: int = 8,
         n_robots, max_time, layout_field: the episodes' swarm, limit and random-layout field.
         on_episode: called with each episode's metrics (progress).
         memory: the observation's memory fields (as the policy was trained).
-        deadline: a ``time.monotonic()`` after which no episode starts (fewer results).
         layout_family: the generator of "random" layouts.
 
     Returns:
@@ -194,8 +192,6 @@ def evaluate(policy: Any, scenario: str, episodes: int, n_robots: int = 8,
     """
     results = []
     for k in range(episodes):
-        if deadline is not None and time.monotonic() >= deadline:
-            break
         env = make_eval_env(scenario, k, n_robots, max_time, layout_field, memory,
                             layout_family)
         p = policy(env) if callable(policy) and not hasattr(policy, "act") else policy

@@ -49,23 +49,24 @@ def test_driving_to_the_target_improves_the_bests_and_shows_in_the_history() -> 
     L = env.layout
     target = np.asarray(infos["robot_1"]["target"])
     agent = max(env.agents, key=lambda a: np.linalg.norm(obs[a][L["position"]] - target))
+    # 6 s at 0.25 m/s ends short of the target (the others stand still): the episode goes on
+    assert np.linalg.norm(obs[agent][L["position"]] - target) > 1.5 + 0.2
     for _ in range(60):
         o = obs[agent]
         c, s = o[L["heading"]]
         to = target - o[L["position"]]
-        v = 0.3 * to / max(np.linalg.norm(to), 1e-9)
+        v = 0.25 * to / max(np.linalg.norm(to), 1e-9)
         act = still(env)
         act[agent] = np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], 0.0], np.float32)
         obs, *_ = env.step(act)
-        if not env.agents:
-            pytest.skip("found too soon")
+        assert env.agents, "the target was found: the test drives too far"
     o = obs[agent]
     assert o[L["since_self_best"]][0] < 0.05  # improving all the time
     history = o[L["fitness_history"]]
     assert np.all(history > 0.0)  # it was farther 1, 2 and 4 s ago (the distance field)
     assert history[0] < history[1] < history[2]
     moved = np.linalg.norm(o[L["displacement"]])
-    assert moved == pytest.approx(0.3 * DISPLACEMENT_LAG * 0.1, rel=0.25)  # 5 s at ~0.3 m/s
+    assert moved == pytest.approx(0.25 * DISPLACEMENT_LAG * 0.1, rel=0.25)  # 5 s at ~0.25 m/s
 
 
 def test_visits_count_the_time_in_the_cells_round_the_robot() -> None:
