@@ -8,6 +8,16 @@ message (globally, and per robot for link faults) and a fixed delay, vectorised 
 robots and, for the batched env, over arenas: every array has the leading
 ``batch_shape`` (``()`` for one arena, ``(A,)`` for A arenas, each with its own
 evaluation centre). Fitness is minimised.
+
+What the centre does with the bests of a robot that stops reporting (dropped, or
+its radio down) is ``CommsSpec.failed_bests``: "keep" holds the record of every
+report ever received (a failed robot's best stays the swarm best until beaten);
+"forget" keeps a table of each robot's last report and broadcasts the best of those
+heard within ``forget_after`` s; "drop" the best of those heard in this step, so the
+swarm is the robots that report (the paper's "only three robots remain as particle
+swarm", Sec. 4.2). Under "forget" and "drop" the broadcast can get worse, and a robot
+takes what it is told (it still knows its own best); with packet loss, "drop" also
+forgets a robot for the steps its report is lost.
 """
 
 from __future__ import annotations
@@ -25,8 +35,13 @@ from .scenario import CommsSpec
 class Comms:
     """Personal bests and what each robot has been told of the others' bests."""
 
-    def __init__(self, spec: CommsSpec, n_robots: int, batch_shape: tuple[int, ...] = ()) -> None:
+    def __init__(self, spec: CommsSpec, n_robots: int, batch_shape: tuple[int, ...] = (),
+                 control_dt: float = 0.1) -> None:
         self.spec = spec
+        # control steps a report counts for after it arrived ("drop": the step it arrived)
+        self._fresh_steps = {"keep": -1, "drop": 0,
+                             "forget": math.ceil(spec.forget_after / control_dt - 1e-9)
+                             }[spec.failed_bests]
         self.n = n_robots
         self.batch_shape = tuple(batch_shape)
         shape = self.batch_shape + (n_robots,)
@@ -36,10 +51,15 @@ class Comms:
         self.known_best_value = np.full(shape, np.inf)
         self.centre_best_position = np.zeros(self.batch_shape + (2,))  # the centre's record
         self.centre_best_value = np.full(self.batch_shape, np.inf)
+        # the centre's table of each robot's last report ("forget", "drop"); age in steps
+        self.report_value = np.full(shape, np.inf)
+        self.report_position = np.zeros(shape + (2,))
+        self.report_age = np.full(shape, np.iinfo(np.int64).max // 2, dtype=np.int64)
         self.sent = np.zeros(self.batch_shape, dtype=np.int64)  # per arena
         self.lost = np.zeros(self.batch_shape, dtype=np.int64)
         self._queue: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque()
         self._link_loss: np.ndarray | None = None
+        self._sharing: np.ndarray | None = None
 
     @property
     def messages_sent(self) -> int:
@@ -68,6 +88,8 @@ class Comms:
         self.known_best_value = np.where(rows, fitness, self.known_best_value)
         self.centre_best_position = np.where(where[..., None], 0.0, self.centre_best_position)
         self.centre_best_value = np.where(where, np.inf, self.centre_best_value)
+        self.report_value = np.where(rows, np.inf, self.report_value)
+        self.report_age = np.where(rows, np.iinfo(np.int64).max // 2, self.report_age)
         self.sent = np.where(where, 0, self.sent)
         self.lost = np.where(where, 0, self.lost)
         for value, _position, _linked in self._queue:  # nothing in flight survives a restart
@@ -112,6 +134,7 @@ class Comms:
         global one. ``arenas`` (batch_shape bool): only those arenas share.
         """
         self._link_loss = link_loss if link_loss is not None and link_loss.any() else None
+        self._sharing = None if arenas is None else np.asarray(arenas, bool)[..., None]
         if arenas is not None:
             linked = linked & np.asarray(arenas, bool)[..., None]  # the others neither send
         better = fitness < self.self_best_value  # personal best needs no radio
@@ -139,7 +162,10 @@ class Comms:
             return
         else:  # no delay: heard at once (the other arenas send nothing now)
             value, position, was_linked = told_value, told_position, linked
-        take = was_linked & (value < self.known_best_value)
+        if self._fresh_steps < 0:  # "keep": the broadcast only improves; take a better one
+            take = was_linked & (value < self.known_best_value)
+        else:  # the broadcast may get worse (a robot forgotten): take what arrived
+            take = was_linked & np.isfinite(value)
         self.known_best_value = np.where(take, value, self.known_best_value)
         self.known_best_position = np.where(take[..., None], position, self.known_best_position)
         # a robot always knows at least its own best
@@ -157,15 +183,29 @@ class Comms:
         up = linked & self._delivered(linked.shape, rng, self._link_loss)
         self.sent += n_linked
         self.lost += n_linked - up.sum(axis=-1)
-        values = np.where(up, self.self_best_value, np.inf)
-        k = np.argmin(values, axis=-1)[..., None]
-        best = np.take_along_axis(values, k, axis=-1)[..., 0]
-        better = best < self.centre_best_value  # no report arrived: best is inf, never better
-        best_position = np.take_along_axis(self.self_best_position, k[..., None],
-                                           axis=-2)[..., 0, :]
-        self.centre_best_value = np.where(better, best, self.centre_best_value)
-        self.centre_best_position = np.where(better[..., None], best_position,
-                                             self.centre_best_position)
+        if self._fresh_steps < 0:  # "keep": the record of every report received
+            values = np.where(up, self.self_best_value, np.inf)
+            k = np.argmin(values, axis=-1)[..., None]
+            best = np.take_along_axis(values, k, axis=-1)[..., 0]
+            better = best < self.centre_best_value  # no report arrived: inf, never better
+            best_position = np.take_along_axis(self.self_best_position, k[..., None],
+                                               axis=-2)[..., 0, :]
+            self.centre_best_value = np.where(better, best, self.centre_best_value)
+            self.centre_best_position = np.where(better[..., None], best_position,
+                                                 self.centre_best_position)
+        else:  # the best of the robots heard within the last _fresh_steps steps
+            self.report_value = np.where(up, self.self_best_value, self.report_value)
+            self.report_position = np.where(up[..., None], self.self_best_position,
+                                            self.report_position)
+            older = self.report_age + 1
+            if self._sharing is not None:  # arenas that do not share now: their clocks wait
+                older = np.where(self._sharing, older, self.report_age)
+            self.report_age = np.where(up, 0, older)
+            values = np.where(self.report_age <= self._fresh_steps, self.report_value, np.inf)
+            k = np.argmin(values, axis=-1)[..., None]
+            self.centre_best_value = np.take_along_axis(values, k, axis=-1)[..., 0]
+            self.centre_best_position = np.take_along_axis(self.report_position, k[..., None],
+                                                           axis=-2)[..., 0, :]
         down = linked & self._delivered(linked.shape, rng, self._link_loss)
         self.sent += n_linked
         self.lost += n_linked - down.sum(axis=-1)

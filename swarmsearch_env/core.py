@@ -47,17 +47,26 @@ import numpy as np
 from .backends.fleet import PROXY_MODES, RealRobots
 from .comms import Comms, nearest_neighbours
 from .config import EnvConfig, RewardWeights, check_choice, check_seed
-from .faults import FaultInjector
+from .faults import FaultContext, FaultInjector
 from .fields import DistanceField, Field, make_field
 from .memory import RobotMemory
 from .observation import layout_size, observation_bounds, observation_layout, observation_size
 from .robotino import RobotinoParams, make_params
 from .scenario import Scenario, ScenarioError, get_scenario, random_layout
-from .sensors import ArenaGeometry, IRSensors, IRSpec, LaserScanner, LaserSpec, StaticGeometry
+from .sensors import (
+    ArenaGeometry,
+    IRSensors,
+    IRSpec,
+    LaserScanner,
+    LaserSpec,
+    StaticGeometry,
+    cast_rays,
+)
 from .world import World
 
 LayoutSource = Callable[[], Scenario]
 LAYOUT_RETRIES = 10  # new random layouts drawn when one cannot be built
+MAX_ARENAS = 65_536  # arenas of one core: beyond it a typo (each arena holds its own world)
 
 
 # ---------------------------------------------------------------------- random streams
@@ -298,7 +307,7 @@ def metrics_record(
     scenario: Scenario, names: list[str], *, found: bool, found_time: float | None,
     time: float, finder: str | None, energy: np.ndarray, static: np.ndarray,
     robot: np.ndarray, path_length: np.ndarray, dropped: np.ndarray, faults: list[dict],
-    messages_sent: int, messages_lost: int,
+    messages_sent: int, messages_lost: int, fault_plan: dict[str, int] | None = None,
 ) -> dict[str, Any]:
     """Per-episode figures of one arena, as ``episode_metrics`` reports them.
 
@@ -317,6 +326,8 @@ def metrics_record(
         faults: the fault log, one dict per event.
         messages_sent: messages sent this episode.
         messages_lost: messages lost this episode.
+        fault_plan: the planned faults' outcome (:meth:`~.faults.FaultInjector.outcome`:
+            planned, started, unfired, pending), or None for none planned.
 
     Returns:
         A JSON-ready dict: per-robot figures keyed by robot name, and their totals.
@@ -337,6 +348,8 @@ def metrics_record(
         "path_length": {a: float(path_length[i]) for i, a in enumerate(names)},
         "failed": [a for i, a in enumerate(names) if dropped[i]],
         "faults": faults,
+        "fault_plan": dict(fault_plan or {"planned": 0, "started": 0, "unfired": 0,
+                                          "pending": 0}),
         "messages_sent": int(messages_sent),
         "messages_lost": int(messages_lost),
     }
@@ -445,6 +458,8 @@ class SwarmCore:
         if isinstance(n_arenas, bool) or not isinstance(n_arenas, numbers.Integral) or (
                 n_arenas < 1):
             raise ValueError(f"n_arenas must be an integer >= 1, got {n_arenas!r}")
+        if n_arenas > MAX_ARENAS:
+            raise ValueError(f"n_arenas must be at most {MAX_ARENAS}, got {n_arenas}")
         if layouts is not None and config.randomize_layout:
             raise ValueError("give layouts or use randomize_layout, not both")
         generated = isinstance(scenario, str) and scenario in GENERATED
@@ -457,6 +472,9 @@ class SwarmCore:
         self.layout_family = layout_family(scenario, config)
         check_choice("proxy_mode", proxy_mode, PROXY_MODES)
         self.config = config
+        if scenario is None or not isinstance(scenario, str | Scenario | list | tuple):
+            raise TypeError(f"scenario must be a scenario name, a Scenario or a list of them, "
+                            f"got {scenario!r}")
         sources = [scenario] if isinstance(scenario, str | Scenario) else list(scenario)
         if not sources:
             raise ValueError("no scenario given")
@@ -572,7 +590,7 @@ class SwarmCore:
         self.ir = IRSensors(self.ir_spec, A * N, mount_radius=self.world.body_radius)
         self.laser = None if self.laser_spec is None else LaserScanner(self.laser_spec, A * N)
         self.geometry = ArenaGeometry.from_geometries([_geometry(s) for s in self.scenarios])
-        self.comms = Comms(self.scenarios[0].comms, N, (A,))
+        self.comms = Comms(self.scenarios[0].comms, N, (A,), self.control_dt)
         self.faults = [self._make_faults(a) for a in range(A)]
         self.fields: list[Field] = [_make_field(s) for s in self.scenarios]
         self.targets = np.stack([f.target for f in self.fields])
@@ -737,6 +755,27 @@ class SwarmCore:
         self.current_scale = scale if np.any(scale != 1.0) else None
         self.ir_faults = any(x.ir_noise.any() or x.ir_stuck.any() or x.ir_dead.any() for x in f)
 
+    def _fault_context(self, a: int) -> FaultContext:
+        """Arena ``a``'s state as adversarial faults and triggers read it."""
+        rows = slice(int(self.world.arena_first[a]), int(self.world.arena_first[a + 1]))
+        xy = self.world.poses[rows, :2].copy()
+        geometry = self.geometry.geometries[a]
+
+        def in_passage(width: float) -> np.ndarray:
+            # the free width through each robot along eight axes (a passage at any angle
+            # reads within 2 % of its width), walls and obstacles only
+            angles = np.arange(16) * (np.pi / 8)  # axis k: rays k and k + 8
+            directions = np.column_stack([np.cos(angles), np.sin(angles)])
+            origins = np.repeat(xy, 16, axis=0)
+            d = cast_rays(origins, np.tile(directions, (len(xy), 1)), width, geometry,
+                          np.zeros((0, 2)), np.zeros(0)).reshape(len(xy), 16)
+            return (d[:, :8] + d[:, 8:] < width).any(axis=1)
+
+        return FaultContext(positions=xy, target=self.targets[a].copy(),
+                            self_best_value=self.comms.self_best_value[a].copy(),
+                            centre_best=self.comms.centre_best_position[a].copy(),
+                            passage_width=in_passage)
+
     @property
     def linked(self) -> np.ndarray:
         """(A, N) bool: robots whose radio works."""
@@ -888,8 +927,10 @@ class SwarmCore:
         if self.has_faults:
             time_next = (self.steps + 1) * self.control_dt
             for a in np.flatnonzero(live).tolist():
+                f = self.faults[a]
+                context = self._fault_context(a) if f.needs_context else None
                 events[a] = [e.as_dict() for e in
-                             self.faults[a].step(float(time_next[a]), self.last_ir[a])]
+                             f.step(float(time_next[a]), self.last_ir[a], context)]
             self._fault_state()
         world.drive.current_scale = self.current_scale
         stopped = self.dropped
@@ -977,7 +1018,8 @@ class SwarmCore:
             energy=world.drive_state.energy[rows], static=world.contacts.static_events[rows],
             robot=world.contacts.robot_events[rows], path_length=self.path_length[a],
             dropped=self.dropped[a], faults=[e.as_dict() for e in self.faults[a].log],
-            messages_sent=int(self.comms.sent[a]), messages_lost=int(self.comms.lost[a]))
+            messages_sent=int(self.comms.sent[a]), messages_lost=int(self.comms.lost[a]),
+            fault_plan=self.faults[a].outcome())
         if self.real is not None:
             metrics.update(self.real.metrics())
         else:

@@ -23,6 +23,21 @@ the swarm) or ``count`` robots are drawn without replacement; or each robot
 fails at ``rate`` per robot-second (exponential times, from t0, before t1).
 Every draw comes from the env's seeded RNG at reset.
 
+Who, adversarially (``params.select``, any kind): "random" (the draw above, at reset),
+or at the moment the fault starts, among the robots it has not hit yet that are
+still in the game: "swarm_best" (the robot whose own best is the evaluation centre's
+best), "nearest_target" (the nearest to the target, in truth) or "passage" (a robot
+in a passage: the free width through it, along one of eight axes, below
+``params.passage_width``, default 0.6 m, walls and obstacles only; the fault waits
+until a robot is in one).
+
+When, on a trigger (``params.trigger``): "time" (at the scheduled time) or
+"swarm_best_near" (from the scheduled time on, once the centre's best position is
+within ``params.trigger_distance`` m, default 0.5, of the target; with no time nor
+window given, from t = 0). A fault whose time
+came but whose trigger or passage never did is ``unfired`` at the end, one whose time
+never came ``pending``: neither is a fault that happened (:meth:`FaultInjector.outcome`).
+
 A fault scheduled at t starts in the control step that ends nearest to t (the
 step ending at 100 s for t = 100 s); one due at t = 0 is there from reset (a
 robot dropped at reset terminates in the first step). Faults of a robot that
@@ -40,6 +55,17 @@ import numpy as np
 from .scenario import FAULT_KINDS, FaultSpec, check_fault_specs
 
 KINDS = FAULT_KINDS  # the fault kinds (their specs are checked with the scenario)
+
+
+@dataclass
+class FaultContext:
+    """What adversarial faults and triggers read of an arena at a control step's start."""
+
+    positions: np.ndarray  # (N, 2) m, true positions
+    target: np.ndarray  # (2,) m
+    self_best_value: np.ndarray  # (N,) each robot's own best (the centre's holder: argmin)
+    centre_best: np.ndarray  # (2,) m, the evaluation centre's best position
+    passage_width: Any = None  # callable: width (m) -> (N,) bool, robots in a passage
 
 
 @dataclass(frozen=True)
@@ -60,10 +86,11 @@ class FaultEvent:
 @dataclass
 class _Planned:
     kind: str
-    robot: int
+    robot: int  # -1: chosen when it fires (params "select")
     start: float
     end: float
     params: dict[str, Any]
+    group: int = 0  # the spec it came from: one robot at most once per spec
 
 
 class FaultInjector:
@@ -100,8 +127,8 @@ class FaultInjector:
         self.drift_velocity = np.zeros((n, 2))
         self.log: list[FaultEvent] = []
         plan: list[_Planned] = []
-        for spec in self.specs:
-            plan.extend(self._expand(spec, rng))
+        for group, spec in enumerate(self.specs):
+            plan.extend(self._expand(spec, rng, group))
         plan.sort(key=lambda p: (p.start, p.robot))
         self._plan = plan
         self._start = np.array([p.start for p in plan])
@@ -110,18 +137,35 @@ class FaultInjector:
         self._is_dropout = np.array([p.kind == "dropout" for p in plan], dtype=bool)
         self._active = np.zeros(len(plan), bool)
         self._done = np.zeros(len(plan), bool)
+        self._fired = np.zeros(len(plan), bool)
+        self._hit: set[tuple[int, int]] = set()  # (spec, robot): a spec hits a robot once
+        self._last_time = 0.0
+        self.needs_context = any(_waits(p.params) for p in plan)
         self.step(0.0)  # faults due at t = 0 are there from the start
 
     @property
     def planned(self) -> list[dict[str, Any]]:
         """The faults drawn for this episode: kind, robot, start and end time (s)."""
-        return [{"kind": p.kind, "robot": self.names[p.robot], "start": p.start,
-                 "end": p.end if math.isfinite(p.end) else None} for p in self._plan]
+        return [{"kind": p.kind, "robot": self.names[p.robot] if p.robot >= 0 else None,
+                 "start": p.start, "end": p.end if math.isfinite(p.end) else None}
+                for p in self._plan]
 
-    def _expand(self, spec: FaultSpec, rng: np.random.Generator) -> list[_Planned]:
+    def outcome(self) -> dict[str, int]:
+        """The episode's planned faults so far: ``planned``, ``started``, ``unfired`` (their
+        time came, their trigger or passage never did) and ``pending`` (their time never
+        came: the episode ended first)."""
+        due = self._start <= self._last_time + 0.5 * self.control_dt + 1e-9
+        return {"planned": len(self._plan), "started": int(self._fired.sum()),
+                "unfired": int((due & ~self._fired).sum()),
+                "pending": int((~due & ~self._fired).sum())}
+
+    def _expand(self, spec: FaultSpec, rng: np.random.Generator, group: int) -> list[_Planned]:
         params = dict(spec.params)
+        chosen_later = params.get("select", "random") != "random"
         window = params.pop("window", None)
         lo, hi = (0.0, self.max_time) if window is None else (float(window[0]), float(window[1]))
+        if window is None and params.get("trigger", "time") != "time":
+            hi = 0.0  # a trigger alone: armed from the start
         duration = math.inf if spec.duration is None else float(spec.duration)
         if spec.kind == "localisation" and "angle" not in params:
             params["angle"] = float(rng.uniform(-math.pi, math.pi))  # one direction per spec
@@ -131,40 +175,56 @@ class FaultInjector:
             count = int(round(float(params.pop("fraction")) * self.n))
             robots = sorted(rng.choice(self.n, size=count, replace=False).tolist())
         elif "count" in params:
-            count = min(int(params.pop("count")), self.n)
+            count = int(params.pop("count"))  # at most the swarm (checked with the scenario)
             robots = sorted(rng.choice(self.n, size=count, replace=False).tolist())
         elif "rate" in params:
             rate = float(params.pop("rate"))
             if rate <= 0:
                 return []
             times = lo + rng.exponential(1.0 / rate, size=self.n)
-            return [_Planned(spec.kind, i, float(t), float(t) + duration, params)
+            return [_Planned(spec.kind, -1 if chosen_later else i, float(t),
+                             float(t) + duration, params, group)
                     for i, t in enumerate(times) if t < hi]
         else:
             robots = [int(rng.integers(self.n))]
+        if chosen_later:  # the robots are chosen as the faults start (the draw is kept, so
+            robots = [-1] * len(robots)  # that the rest of the plan is the random one's)
         if spec.time is not None:
             starts = np.full(len(robots), float(spec.time))
         else:
             starts = rng.uniform(lo, hi, size=len(robots))
-        return [_Planned(spec.kind, i, float(t), float(t) + duration, params)
+        return [_Planned(spec.kind, i, float(t), float(t) + duration, params, group)
                 for i, t in zip(robots, starts, strict=True)]
 
-    def step(self, time: float, ir: np.ndarray | None = None) -> list[FaultEvent]:
+    def step(self, time: float, ir: np.ndarray | None = None,
+             context: FaultContext | None = None) -> list[FaultEvent]:
         """Start and end the faults due by ``time`` (s), the end of this control step.
 
-        ``ir`` (N, 9) is the last reading, which a "stuck" sensor keeps.
-        Returns the events that happened, in time then robot order.
+        ``ir`` (N, 9) is the last reading, which a "stuck" sensor keeps; ``context`` the
+        arena's state, which adversarial faults and triggers read (needed when
+        :attr:`needs_context`). Returns the events that happened, in time then robot order.
         """
+        self._last_time = time
         if self._done.all():
             return []
         due_by = time + 0.5 * self.control_dt + 1e-9
-        self._done |= self.dropped[self._robot]  # a dropped robot's faults close silently
+        chosen = self._robot >= 0
+        # a dropped robot's faults close silently
+        self._done |= chosen & self.dropped[np.where(chosen, self._robot, 0)]
         events = []
         for k in np.flatnonzero(~self._active & ~self._done & (self._start <= due_by)):
             p = self._plan[k]
+            if p.robot < 0 or _waits(p.params):
+                robot = self._choose(p, context)
+                if robot is None:  # its trigger or passage has not come: wait
+                    continue
+                p.robot = robot
+                self._robot[k] = robot
             if self.dropped[p.robot]:  # dropped by an earlier fault of this same step
                 self._done[k] = True
                 continue
+            self._hit.add((p.group, p.robot))
+            self._fired[k] = True
             self._active[k] = True
             self._apply(p, True, ir)
             events.append(FaultEvent(time, self.names[p.robot], p.kind, "start",
@@ -178,6 +238,30 @@ class FaultInjector:
             events.append(FaultEvent(time, self.names[p.robot], p.kind, "end", {}))
         self.log.extend(events)
         return events
+
+    def _choose(self, p: _Planned, context: FaultContext | None) -> int | None:
+        """The robot fault ``p`` hits now, or None while its trigger or passage waits."""
+        if context is None:  # at reset: it waits for the first step, which has the state
+            return None
+        params = p.params
+        if params.get("trigger", "time") == "swarm_best_near":
+            gap = np.hypot(*(np.asarray(context.centre_best) - np.asarray(context.target)))
+            if not gap <= float(params.get("trigger_distance", 0.5)):
+                return None
+        if p.robot >= 0:
+            return p.robot
+        free = ~self.dropped & np.array([(p.group, i) not in self._hit for i in range(self.n)])
+        select = params.get("select", "random")
+        if select == "passage":
+            free &= context.passage_width(float(params.get("passage_width", 0.6)))
+        if not free.any():
+            return None
+        if select == "swarm_best":
+            score = np.asarray(context.self_best_value, dtype=float)
+        else:  # nearest_target; among several in a passage, the nearest one too
+            d = np.asarray(context.positions) - np.asarray(context.target)
+            score = np.hypot(d[:, 0], d[:, 1])
+        return int(np.argmin(np.where(free, score, np.inf)))
 
     def fail(self, robot: int, time: float, reason: str) -> FaultEvent:
         """Drop a robot out now (e.g. a real robot that stopped answering)."""
@@ -237,6 +321,12 @@ class FaultInjector:
     @property
     def any_actuator_fault(self) -> bool:
         return bool(np.any(self.current_scale != 1.0))
+
+
+def _waits(params: dict[str, Any]) -> bool:
+    """Whether a fault of these params waits on the arena's state (a trigger or a choice)."""
+    return (params.get("trigger", "time") != "time"
+            or params.get("select", "random") != "random")
 
 
 def _as_tuple(value: Any) -> tuple[Any, ...]:

@@ -27,6 +27,7 @@ import functools
 import importlib.resources
 import math
 import os
+import re
 import warnings
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -47,7 +48,10 @@ if TYPE_CHECKING:  # importlib.resources.abc is new in Python 3.11
 
 __all__ = [
     "COMMS_MODES",
+    "FAILED_BESTS",
     "FAULT_KINDS",
+    "FAULT_SELECTS",
+    "FAULT_TRIGGERS",
     "FIELD_KINDS",
     "LAYOUT_FIELDS",
     "PRESETS",
@@ -82,6 +86,10 @@ PRESETS = tuple(_ROBOT_PRESETS)  # robot parameter presets (robotino.PRESETS)
 ROBOT_KINDS = ("sim", "real")
 FIELD_KINDS = tuple(FIELDS)  # the field kinds at import; validation reads FIELDS itself
 COMMS_MODES = ("swarm", "neighbourhood")
+# the evaluation centre and a robot that stops reporting: keep its bests (the record of
+# every report), forget them forget_after s after its last report, or drop them at once
+# (the swarm is the robots that report: "only three robots remain as particle swarm")
+FAILED_BESTS = ("keep", "forget", "drop")
 # fields that random_layout can give its layouts ("mixed": one of the others, from the seed)
 LAYOUT_FIELDS = ("distance", "noisy-distance", "occluded-light", "multi-source", "mixed")
 FAULT_KINDS = ("dropout", "comm_loss", "actuator", "sensor", "localisation")
@@ -100,6 +108,20 @@ MAX_HEADING = 1000.0
 # control steps: the comms hold this many reports in flight from the reset on, so a bigger
 # delay costs memory and reset time and exceeds any episode (10000 steps = 1000 s at 10 Hz)
 MAX_DELAY_STEPS = 10_000
+MAX_FORGET_AFTER = 1e6  # s: comms.forget_after beyond any episode is "keep"; a bound, not a use
+# bounds on what a scenario may ask, so that a typo fails at once instead of exhausting memory
+# or time (the reachability grid has 1 cm cells: a 50 m arena is 25 M of them)
+MAX_ARENA_SIDE = 50.0  # m
+MAX_OBSTACLES = 2000
+MAX_POLYGON_VERTICES = 64
+MAX_ROBOTS = 4096
+MAX_SUBSTEPS = 100  # physics substeps per control step
+MIN_CONTROL_DT, MAX_CONTROL_DT = 1e-3, 1.0  # s
+MAX_EPISODE_STEPS = 1_000_000  # control steps of max_time
+MAX_NAME_LENGTH = 64
+_NAME_PATTERN = re.compile(r"[A-Za-z0-9_.-]+")  # robot names: safe in URLs, files and logs
+MAX_FAULT_RATE = 10.0  # failures per robot-second
+MAX_DRIFT = 1.0  # m/s of a localisation fault
 
 
 class ScenarioError(ValueError):
@@ -253,6 +275,10 @@ class CommsSpec:
     comm_range: float = math.inf  # m, neighbourhood mode and "nearest k robots" observations
     packet_loss: float = 0.0  # probability in [0, 1] that one message is lost
     delay_steps: int = 0  # control steps of delay of shared information
+    # what the evaluation centre does with the bests of a robot that stops reporting (a
+    # dropped robot, a radio down): one of FAILED_BESTS; "forget" after forget_after s
+    failed_bests: str = "keep"
+    forget_after: float = 10.0  # s, for failed_bests "forget"
 
 
 @dataclass(frozen=True)
@@ -392,7 +418,10 @@ def _polygon_gap(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _error(source: str, path: str, value: object, message: str) -> ScenarioError:
-    return ScenarioError(f"{source}: {path}: {value!r}: {message}")
+    text = repr(value)
+    if len(text) > 200:  # a huge value (a typo's list of 10,000 points): its start
+        text = text[:160] + f"... ({len(text)} characters)"
+    return ScenarioError(f"{source}: {path}: {text}: {message}")
 
 
 def _suggest(word: str, choices: Sequence[str]) -> str:
@@ -454,6 +483,13 @@ def _check_world(s: Scenario, source: str) -> list[np.ndarray]:
         raise _error(source, "description", s.description, "expected a string")
     _check_positive(source, "arena.width", s.arena.width)
     _check_positive(source, "arena.height", s.arena.height)
+    for side in ("width", "height"):
+        if getattr(s.arena, side) > MAX_ARENA_SIDE:
+            raise _error(source, f"arena.{side}", getattr(s.arena, side),
+                         f"at most {MAX_ARENA_SIDE:g} m (the package models a lab arena)")
+    if len(s.obstacles) > MAX_OBSTACLES:
+        raise _error(source, "obstacles", f"{len(s.obstacles)} obstacles",
+                     f"at most {MAX_OBSTACLES}")
     _check_positive(source, "target_radius", s.target_radius)
     _check_positive(source, "robot_radius", s.robot_radius)
     half = min(s.arena.width, s.arena.height) / 2
@@ -473,6 +509,10 @@ def _check_world(s: Scenario, source: str) -> list[np.ndarray]:
                 raise _error(source, f"{path}.size", ob.size, "sizes must be positive")
             _check_finite(source, f"{path}.angle", ob.angle)
         elif isinstance(ob, Polygon):
+            if len(ob.vertices_xy) > MAX_POLYGON_VERTICES:
+                raise _error(source, f"{path}.vertices_xy", f"{len(ob.vertices_xy)} vertices",
+                             f"at most {MAX_POLYGON_VERTICES} (split the shape into convex "
+                             "polygons)")
             for j, vertex in enumerate(ob.vertices_xy):
                 _check_vector(source, f"{path}.vertices_xy[{j}]", vertex, 2)
             problem = _convexity_problem(np.asarray(ob.vertices_xy, dtype=np.float64))
@@ -534,6 +574,8 @@ def _start_clearance(robots: Sequence[RobotSpec], polys: Sequence[np.ndarray]) -
 def _check_robots(s: Scenario, source: str, polys: list[np.ndarray]) -> None:
     if not s.robots:
         raise _error(source, "robots", s.robots, "a scenario needs at least 1 robot")
+    if len(s.robots) > MAX_ROBOTS:
+        raise _error(source, "robots", f"{len(s.robots)} robots", f"at most {MAX_ROBOTS}")
     xmin, xmax, ymin, ymax = s.arena.bounds()
     r = s.robot_radius
     seen: dict[str, int] = {}
@@ -544,6 +586,10 @@ def _check_robots(s: Scenario, source: str, polys: list[np.ndarray]) -> None:
             raise _error(source, path, robot, "expected a RobotSpec")
         if not (isinstance(robot.name, str) and robot.name):
             raise _error(source, f"{path}.name", robot.name, "expected a non-empty string")
+        if len(robot.name) > MAX_NAME_LENGTH or not _NAME_PATTERN.fullmatch(robot.name):
+            raise _error(source, f"{path}.name", robot.name[:80],
+                         f"expected up to {MAX_NAME_LENGTH} letters, digits, '_', '.' or '-' "
+                         "(names go into URLs, file names and logs)")
         if robot.name in seen:
             raise _error(
                 source, f"{path}.name", robot.name, f"duplicate name (robots[{seen[robot.name]}])"
@@ -633,13 +679,21 @@ def _check_robot_params(source: str, path: str, robot: RobotSpec,
 def _check_settings(s: Scenario, source: str) -> None:
     t = s.timing
     _check_positive(source, "timing.control_dt", t.control_dt)
+    if not MIN_CONTROL_DT <= t.control_dt <= MAX_CONTROL_DT:
+        raise _error(source, "timing.control_dt", t.control_dt,
+                     f"expected {MIN_CONTROL_DT:g}-{MAX_CONTROL_DT:g} s")
     if not isinstance(t.substeps, (int, np.integer)) or isinstance(t.substeps, bool):
         raise _error(source, "timing.substeps", t.substeps, "expected an integer")
     if t.substeps < 1:
         raise _error(source, "timing.substeps", t.substeps, "must be positive")
+    if t.substeps > MAX_SUBSTEPS:
+        raise _error(source, "timing.substeps", t.substeps, f"at most {MAX_SUBSTEPS}")
     _check_positive(source, "timing.max_time", t.max_time)
     if t.max_time < t.control_dt:
         raise _error(source, "timing.max_time", t.max_time, "shorter than one control step")
+    if t.max_time / t.control_dt > MAX_EPISODE_STEPS:
+        raise _error(source, "timing.max_time", t.max_time,
+                     f"at most {MAX_EPISODE_STEPS} control steps of {t.control_dt:g} s")
 
     c = s.comms
     _check_choice(source, "comms.mode", c.mode, COMMS_MODES)
@@ -651,6 +705,14 @@ def _check_settings(s: Scenario, source: str) -> None:
         raise _error(source, "comms.delay_steps", c.delay_steps, "expected an integer")
     if c.delay_steps < 0:
         raise _error(source, "comms.delay_steps", c.delay_steps, "must not be negative")
+    _check_choice(source, "comms.failed_bests", c.failed_bests, FAILED_BESTS)
+    if c.failed_bests != "keep" and c.mode != "swarm":
+        raise _error(source, "comms.failed_bests", c.failed_bests,
+                     "only the evaluation centre (comms.mode: swarm) forgets; neighbourhood "
+                     "mode keeps what each robot heard")
+    if not (_is_number(c.forget_after) and 0.0 <= c.forget_after <= MAX_FORGET_AFTER):
+        raise _error(source, "comms.forget_after", c.forget_after,
+                     f"expected a number of seconds in [0, {MAX_FORGET_AFTER:g}]")
     if c.delay_steps > MAX_DELAY_STEPS:
         raise _error(source, "comms.delay_steps", c.delay_steps,
                      f"at most {MAX_DELAY_STEPS} (the comms hold every report in flight from "
@@ -1227,7 +1289,8 @@ _ROBOT_KEYS = ("name", "pose", "preset", "params", "kind", "url")
 _ROBOTS_SHORTHAND_KEYS = ("count", "seed", "min_target_distance")
 _FIELD_KEYS = ("kind", "target", "params")
 _TIMING_KEYS = ("control_dt", "substeps", "max_time")
-_COMMS_KEYS = ("mode", "comm_range", "packet_loss", "delay_steps")
+_COMMS_KEYS = ("mode", "comm_range", "packet_loss", "delay_steps", "failed_bests",
+               "forget_after")
 _FAULT_KEYS = ("kind", "robot", "time", "duration", "params")
 
 
@@ -1405,6 +1468,11 @@ class _Reader:
             kwargs["packet_loss"] = self.number(d["packet_loss"], "comms.packet_loss")
         if "delay_steps" in d:
             kwargs["delay_steps"] = self.integer(d["delay_steps"], "comms.delay_steps")
+        if "failed_bests" in d:
+            kwargs["failed_bests"] = self.choice_string(d["failed_bests"], "comms.failed_bests",
+                                                        FAILED_BESTS)
+        if "forget_after" in d:
+            kwargs["forget_after"] = self.number(d["forget_after"], "comms.forget_after")
         return CommsSpec(**kwargs)
 
     def laser(self, value: object) -> LaserSpec | None:
@@ -1538,6 +1606,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
             "comm_range": _plain(s.comms.comm_range),
             "packet_loss": _plain(s.comms.packet_loss),
             "delay_steps": int(s.comms.delay_steps),
+            "failed_bests": s.comms.failed_bests,
+            "forget_after": _plain(s.comms.forget_after),
         },
         "obstacles": [_obstacle_to_dict(ob) for ob in s.obstacles],
         "robots": [
@@ -1611,6 +1681,8 @@ def load_yaml(text: str, source: str, error: type[ValueError] = ValueError) -> A
         raise error(f"{source}: invalid YAML: {exc}") from None
     except RecursionError:
         raise error(f"{source}: invalid YAML: lists or mappings nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise error(f"{source}: invalid YAML: {exc}") from None
 
 
 def _from_yaml_text(text: str, source: str) -> Scenario:
@@ -1624,9 +1696,19 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
         path: the file.
 
     Returns:
-        The Scenario; a malformed file raises ScenarioError naming the file and the field.
+        The Scenario; a malformed file raises ScenarioError naming the file and the field,
+        a missing or unreadable one ScenarioError naming the file.
     """
-    return _from_yaml_text(Path(path).read_text(encoding="utf-8"), str(path))
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file {str(path)!r}: no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"scenario file {str(path)!r}: a folder, not a file") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"scenario file {str(path)!r}: not UTF-8 text (byte {exc.start}: "
+                            f"{exc.object[exc.start:exc.start + 1]!r})") from None
+    return _from_yaml_text(text, str(path))
 
 
 def check_robot_params(params: Mapping[str, Any], preset: str = "robotino2",
@@ -1758,6 +1840,10 @@ def _shipped_scenario(name: str) -> Scenario:
 FAULT_KINDS = ("dropout", "comm_loss", "actuator", "sensor", "localisation")
 SENSOR_MODES = ("dead", "stuck", "noisy")
 _CHOICE_PARAMS = ("fraction", "count", "rate")  # how random robots are drawn
+# who a fault hits (chosen as it starts, but "random": drawn at reset) and what starts it
+FAULT_SELECTS = ("random", "swarm_best", "nearest_target", "passage")
+FAULT_TRIGGERS = ("time", "swarm_best_near")
+_WHEN_PARAMS = ("select", "trigger", "trigger_distance", "passage_width")
 _KIND_PARAMS: dict[str, tuple[str, ...]] = {
     "dropout": (),
     "comm_loss": ("packet_loss",),
@@ -1782,7 +1868,7 @@ def check_fault_specs(specs: Sequence[FaultSpec], names: Sequence[str],
             raise ScenarioError(f"{where}: names robot {spec.robot!r}, which is not in the "
                                 f"swarm ({', '.join(names)})")
         params = dict(spec.params)
-        allowed = ("window", *_CHOICE_PARAMS, *_KIND_PARAMS[spec.kind])
+        allowed = ("window", *_CHOICE_PARAMS, *_WHEN_PARAMS, *_KIND_PARAMS[spec.kind])
         unknown = sorted(set(params) - set(allowed))
         if unknown:
             raise ScenarioError(f"{where}: unknown params {unknown}; allowed: {list(allowed)}")
@@ -1790,6 +1876,13 @@ def check_fault_specs(specs: Sequence[FaultSpec], names: Sequence[str],
         if len(choices) > 1 or (choices and spec.robot is not None):
             raise ScenarioError(f"{where}: give one of robot, fraction, count or rate, got "
                                 f"{(['robot'] if spec.robot is not None else []) + choices}")
+        if params.get("select", "random") != "random" and spec.robot is not None:
+            raise ScenarioError(f"{where}: names robot {spec.robot!r} and params.select "
+                                f"{params['select']!r}; give one")
+        if "count" in params and _finite_number(params["count"]) and (
+                params["count"] > len(names)):
+            raise ScenarioError(f"{where}: params.count = {params['count']!r}, more robots "
+                                f"than the swarm has ({len(names)})")
         if "rate" in params and spec.time is not None:
             raise ScenarioError(f"{where}: rate draws the times; do not give a time too")
         if spec.kind == "dropout" and spec.duration is not None:
@@ -1810,10 +1903,21 @@ def _check_ranges(where: str, params: dict[str, Any]) -> None:
     if "count" in params and not (_finite_number(params["count"]) and params["count"] >= 0
                                   and float(params["count"]).is_integer()):
         raise bad("count", "a whole number >= 0")
+    if "rate" in params and params["rate"] > MAX_FAULT_RATE:
+        raise bad("rate", f"at most {MAX_FAULT_RATE:g} failures per robot-second")
+    if "drift" in params and params["drift"] > MAX_DRIFT:
+        raise bad("drift", f"at most {MAX_DRIFT:g} m/s")
     if "wheel" in params and params["wheel"] not in (1, 2, 3):
         raise bad("wheel", "1, 2 or 3")
     if "angle" in params and not _finite_number(params["angle"]):
         raise bad("angle", "a number (rad)")
+    if "select" in params and params["select"] not in FAULT_SELECTS:
+        raise bad("select", "one of " + ", ".join(FAULT_SELECTS))
+    if "trigger" in params and params["trigger"] not in FAULT_TRIGGERS:
+        raise bad("trigger", "one of " + ", ".join(FAULT_TRIGGERS))
+    for key in ("trigger_distance", "passage_width"):
+        if key in params and not (_finite_number(params[key]) and params[key] > 0.0):
+            raise bad(key, "a number > 0 (m)")
     if "mode" in params and params["mode"] not in SENSOR_MODES:
         raise bad("mode", " or ".join(SENSOR_MODES))
     if "sensors" in params:

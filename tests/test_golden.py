@@ -155,8 +155,12 @@ def vec_case(seed: int, steps: int, **options: Any) -> dict[str, Any]:
 
 
 def _faulty_scenario() -> Any:
-    """paper-interaction-4 with a dropout and a dead wheel early (the batched case's faults)."""
-    return dataclasses.replace(get_scenario("paper-interaction-4"), faults=(
+    """paper-interaction-4 with a dropout and a dead wheel early (the batched case's faults),
+    its evaluation centre keeping a failed robot's bests (as the goldens were recorded; the
+    scenario file now drops them, tests/test_failed_bests.py covers that)."""
+    s = get_scenario("paper-interaction-4")
+    return dataclasses.replace(s, comms=dataclasses.replace(s.comms, failed_bests="keep"),
+                               faults=(
         FaultSpec(kind="dropout", robot="robot_2", time=3.0),
         FaultSpec(kind="actuator", robot="robot_1", time=1.0, params={"wheel": 2, "factor": 0.0}),
     ))

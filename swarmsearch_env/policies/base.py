@@ -36,6 +36,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..observation import layout_size
+from ..scenario import CommsSpec
 from .avoidance import AvoidanceConfig, ObstacleAvoidance
 from .position_control import (
     heading_rate,
@@ -192,6 +193,9 @@ class SwarmSpec:
     action_low: np.ndarray  # (N, 3), the action space's bounds
     action_high: np.ndarray  # (N, 3)
     bounds: np.ndarray  # (A, 4) each arena's walls: xmin, xmax, ymin, ymax, m
+    # how bests are shared (a policy that keeps its own evaluation centre, as mechanical
+    # PSO's fitness_sampling="iteration" does, treats a silent robot as this says)
+    comms: CommsSpec = CommsSpec()
 
     @property
     def n_robots(self) -> int:
@@ -212,7 +216,8 @@ class SwarmSpec:
                        body_radius=np.array([p.body_radius for p in params], dtype=float),
                        action_low=np.asarray(env.low, dtype=float),
                        action_high=np.asarray(env.high, dtype=float),
-                       bounds=np.array([s.arena.bounds() for s in env.scenarios], dtype=float))
+                       bounds=np.array([s.arena.bounds() for s in env.scenarios], dtype=float),
+                       comms=env.scenarios[0].comms)
         names = list(env.possible_agents)
         params = [env.robot_params[a] for a in names]
         return cls(names=tuple(names), n_arenas=1, layout=dict(env.layout),
@@ -221,7 +226,8 @@ class SwarmSpec:
                    body_radius=np.array([p.body_radius for p in params], dtype=float),
                    action_low=np.stack([env.action_space(a).low for a in names]).astype(float),
                    action_high=np.stack([env.action_space(a).high for a in names]).astype(float),
-                   bounds=np.array([env.scenario.arena.bounds()], dtype=float))
+                   bounds=np.array([env.scenario.arena.bounds()], dtype=float),
+                   comms=env.scenario.comms)
 
 
 Sample = Callable[[np.random.Generator, int], np.ndarray]

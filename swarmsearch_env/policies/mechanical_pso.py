@@ -339,6 +339,7 @@ class MechanicalPSOPolicy(WaypointPolicy):
         # fitness_sampling="iteration": the sampled personal bests (the centre's record)
         self.sampled_best_value = np.full(self.n, np.inf)
         self.sampled_best = np.zeros((self.n, 2))
+        self.sampled_step = np.zeros(self.n, dtype=np.int64)  # arena step of the last report
         # stagnation_walk="walk" or "wall": each robot's leg direction and the metres left on it
         self.leg_direction = np.zeros((self.n, 2))
         self.leg_left = np.zeros(self.n)
@@ -371,13 +372,15 @@ class MechanicalPSOPolicy(WaypointPolicy):
         self.last_accel[rows] = 0.0
         self.sampled_best_value[rows] = np.inf
         self.sampled_best[rows] = 0.0
+        self.sampled_step[rows] = 0
 
     def sampled_bests(self, batch: ObservationBatch) -> tuple[np.ndarray, np.ndarray]:
         """Personal (N, 2) and swarm (N, 2) bests of the fitness sampled at this iteration.
 
         Each present robot reports its fitness where it stands; the evaluation centre keeps
-        each robot's best report and tells every robot the best of all in its arena (a robot
-        that has dropped out reports no more, its last best is kept, as in the env's centre).
+        each robot's best report and tells every robot the best of all in its arena. A robot
+        that has dropped out reports no more: its best is kept, forgotten or dropped as the
+        env's centre does (the scenario's ``comms.failed_bests``).
 
         Args:
             batch: the observations of the N robots that iterate (their fitness and position
@@ -392,7 +395,14 @@ class MechanicalPSOPolicy(WaypointPolicy):
                                                 self.sampled_best_value[idx])
         self.sampled_best[idx] = np.where(better[:, None], batch.position, self.sampled_best[idx])
         N = self.robots_per_arena
-        best = np.argmin(self.sampled_best_value.reshape(self.n_arenas, N), axis=1)
+        values = self.sampled_best_value
+        comms = self.spec.comms
+        if comms.failed_bests != "keep":  # only the reports of the last forget_after s count
+            self.sampled_step[idx] = self.arena_steps[self.arena_of[idx]]
+            age = (self.arena_steps[self.arena_of] - self.sampled_step) * self.control_dt
+            limit = comms.forget_after if comms.failed_bests == "forget" else 0.0
+            values = np.where(age <= limit + 1e-9, values, np.inf)
+        best = np.argmin(values.reshape(self.n_arenas, N), axis=1)
         best_row = (np.arange(self.n_arenas) * N + best)[self.arena_of[idx]]
         return self.sampled_best[idx], self.sampled_best[best_row]
 

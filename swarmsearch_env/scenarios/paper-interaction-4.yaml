@@ -16,7 +16,9 @@ field:
 target_radius: 0.2
 robot_radius: 0.185
 timing: {control_dt: 0.1, substeps: 5, max_time: 300.0}
-comms: {mode: swarm, comm_range: .inf, packet_loss: 0.0, delay_steps: 0}
+# the evaluation centre forgets a robot that stops reporting: "after the failure of robot 4,
+# only three robots remain as 'particle swarm'" (Sec. 4.2); see docs/faults.md
+comms: {mode: swarm, comm_range: .inf, packet_loss: 0.0, delay_steps: 0, failed_bests: drop}
 obstacles:
   - box: {center: [-1.05, -0.25], size: [0.5, 0.5], angle: 0.0}  # O1 channel west
   - box: {center: [0.05, -0.25], size: [0.5, 0.5], angle: 0.0}   # O2 channel east
