@@ -14,12 +14,18 @@ travelled, contacts per run.
 
     python benchmarks/paper_experiments.py --seeds 30
     python benchmarks/paper_experiments.py --calibrate --seeds 20   # the preset's cap
+    python benchmarks/paper_experiments.py --readings --seeds 30    # a failed robot's bests
 
 The paper does not give its robots' speed. ``--calibrate`` runs Section 4.2 with
 the preset at several speed caps and prints each median next to the paper's
 189 s; the preset's ``max_speed`` was the cap whose median of all runs came
 nearest (the README says why it is kept since the search became bimodal). Section
 4.3 at that cap is then a prediction, to be read against the paper's 165 s.
+
+``--readings`` runs Section 4.2 under each reading of what the evaluation centre does with
+the failed robot 4's bests (``comms.failed_bests``: keep, forget after 10 s, drop at once),
+with the preset and with the package's mechanical PSO at the preset's speed cap, and
+prints in how many runs the target was found before and after robot 4 failed.
 """
 
 from __future__ import annotations
@@ -74,6 +80,40 @@ def line(name: str, policy: str, cap: float | None, rs: list[dict]) -> str:
             f"{np.mean([r['collisions'] for r in rs]):.1f} |")
 
 
+def readings(seeds: int, max_time: float) -> None:
+    """Sec. 4.2 under each ``failed_bests`` reading, batched on one core per policy."""
+    import dataclasses
+
+    from swarmsearch_env.experiments import run_batched_episodes
+    from swarmsearch_env.policies import make_config
+    from swarmsearch_env.scenario import FAILED_BESTS, get_scenario
+
+    cap = make_config("mechanical-pso", "paper").max_speed
+    print("| policy | failed robot's bests | runs | success (95% CI) | found before robot 4 "
+          "fails | found after | robot 4 failed during the search | median found (s) | "
+          "90th pct found (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    base = get_scenario("paper-interaction-4")
+    for policy, preset, params in (("mechanical-pso@paper", "paper", {}),
+                                   (f"mechanical-pso, {cap} m/s", None, {"max_speed": cap})):
+        for mode in FAILED_BESTS:
+            s = dataclasses.replace(base, comms=dataclasses.replace(
+                base.comms, failed_bests=mode, forget_after=10.0))
+            rs = run_batched_episodes("mechanical-pso", list(range(seeds)), s, n_arenas=10,
+                                      preset=preset, policy_params=params, max_time=max_time)
+            fail_time = float(base.faults[0].time)
+            wins = [r for r in rs if r["success"]]
+            t = np.array([r["search_time"] for r in wins])
+            before = sum(r["search_time"] <= fail_time for r in wins)
+            during = sum(1 for r in rs if not r["success"] or r["search_time"] > fail_time)
+            low, high = wilson(len(wins), len(rs))
+            label = mode + (" (10 s)" if mode == "forget" else "")
+            print(f"| {policy} | {label} | {len(rs)} | {100 * len(wins) / len(rs):.0f}% "
+                  f"({100 * low:.0f}-{100 * high:.0f}) | {before} | {len(wins) - before} | "
+                  f"{during}/{len(rs)} | {np.median(t):.0f} | {np.percentile(t, 90):.0f} |",
+                  flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=30)
@@ -83,8 +123,13 @@ def main() -> None:
                         help="run Sec. 4.2 with the preset at several speed caps")
     parser.add_argument("--caps", type=float, nargs="+", default=list(CALIBRATION_CAPS),
                         help="m/s, the speed caps of --calibrate")
+    parser.add_argument("--readings", action="store_true",
+                        help="run Sec. 4.2 under each reading of a failed robot's bests")
     parser.add_argument("--workers", type=int, default=os.cpu_count())
     args = parser.parse_args()
+    if args.readings:
+        readings(args.seeds, args.max_time)
+        return
     head = ("| experiment | paper: pure search time | policy | speed cap | runs | "
             "success (95% CI) | median, all runs (s) | median, found (s) | 90th pct, found (s) | "
             "robot 4 failed during the search | "

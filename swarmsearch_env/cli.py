@@ -232,6 +232,11 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                              f"limits, {params.max_linear_speed:g} m/s and "
                              f"{params.max_angular_speed:g} rad/s")
         excitation = cal.Excitation.scaled(args.max_speed, args.max_turn_rate)
+        if args.free_area is None:
+            need = excitation.required_area(params.body_radius)
+            raise ValueError("--free-area is required with --real: the clear rectangle round "
+                             f"the robot, L x W m; this excitation needs {need[0]:.2f}x"
+                             f"{need[1]:.2f}")
         area = cal.parse_area(args.free_area)
         cal.check_area(excitation, area, params.body_radius)
         client = RobotinoClient(args.real, timeout=args.timeout, sid="calibrate",
@@ -259,6 +264,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     print(f"wrote {outputs['params']} (robot params), {outputs['report'].name}, "
           f"{outputs['plot'].name}, {outputs['recording'].name}")
     return 0
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .study import main_study
+
+    return main_study(args)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -405,13 +416,37 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--workers", type=positive_int, default=None,
                        help="worker processes; 1 runs in this process (default: all cores, "
                             "or the Ray cluster's CPUs)")
-    sweep.add_argument("--arenas", type=positive_int, default=1,
+    sweep.add_argument("--arenas", type=positive_int, default=8,
                        help="episodes of a cell run side by side in one simulation core per "
-                            "job (hand-written policies; several times faster per worker, "
-                            "the same rows; default: 1)")
+                            "job (hand-written and learned policies; several times faster "
+                            "per worker, the same rows; 1: one env per episode; default: "
+                            "%(default)s)")
     sweep.add_argument("--report", default=None,
                        help="folder for the report plot and table (default: no report)")
     sweep.set_defaults(func=_cmd_sweep)
+
+    from .study import STUDIES
+
+    study = sub.add_parser("study", help="run a shipped study (sweeps and their report), "
+                                         "resumable")
+    study.add_argument("name", choices=sorted(STUDIES), help="the study")
+    study.add_argument("--out", default=None,
+                       help="folder of the results and reports, resumed if it exists "
+                            "(default: runs/study-NAME)")
+    study.add_argument("--parts", nargs="+", default=None,
+                       help="run only these parts (default: all)")
+    study.add_argument("--seeds", type=positive_int, default=None,
+                       help="seeds a cell, 0..N-1 (default: the study's, 30)")
+    study.add_argument("--max-time", type=float, default=None,
+                       help="s, every episode's limit (default: the study's)")
+    study.add_argument("--workers", type=positive_int, default=None,
+                       help="worker processes (default: all cores, or the Ray cluster's)")
+    study.add_argument("--arenas", type=positive_int, default=10,
+                       help="episodes side by side per job (default: %(default)s)")
+    study.add_argument("--backend", choices=["local", "ray"], default="local",
+                       help="local processes or Ray tasks (default: %(default)s)")
+    study.add_argument("--address", default=None, help="Ray cluster HEAD_IP:PORT")
+    study.set_defaults(func=_cmd_study)
 
     sub.add_parser("emulate", help="serve emulated Robotinos over their REST API",
                    add_help=False)
@@ -447,7 +482,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # emulators and robot connections are closed by now
-        print("swarmsearch: interrupted", file=sys.stderr)
+        again = ("; run the same command again to resume: the rows written are kept"
+                 if args.command in ("sweep", "study") else "")
+        print(f"swarmsearch: interrupted{again}", file=sys.stderr)
         return 130
 
 

@@ -15,6 +15,8 @@ and failure fraction, and the seeds to run in every cell::
     max_time: 300.0                  # s per episode (default: the scenario's)
     layout: per_seed                 # scenario (its start poses) or per_seed (random poses)
     fault_window: [0.0, 20.0]        # s, random fault times uniform in it (default: episode)
+    fault_timing: seconds            # or search: fault_window in fractions of the cell's
+                                     # fault-free median search time
     fault_params: {actuator: {wheel: 1, factor: 0.0}}   # per fault kind
     policy_params: {mechanical-pso: {max_speed: 0.5}}   # per policy
     faults: []                       # extra faults in every episode, as in a scenario file
@@ -23,7 +25,18 @@ and failure fraction, and the seeds to run in every cell::
 
 In each cell the fault is ``FaultSpec(kind, params={fraction, window,
 **fault_params[kind]})``: that fraction of the swarm, drawn from the seed,
-fails at random times. Every episode becomes one row of the results file
+fails at random times. A fault kind ``KIND:HOW`` picks its robots or its moment
+adversarially (``dropout:swarm_best``, ``dropout:nearest_target``,
+``dropout:passage``: ``params.select``; ``dropout:swarm_best_near``:
+``params.trigger``; see :mod:`~swarmsearch_env.faults`). The fault-free cells
+(fraction 0) run once for each scenario, swarm size and policy, with fault kind
+"none" (so sweeps that share a results file share them); the report shows them at
+0 % for every kind. With
+``fault_timing: search`` the sweep first runs the fault-free cells, then gives
+each faulted cell the window ``fault_window`` times that cell's fault-free median
+search time (a run that does not find the target counting as its episode's
+length), so that failures come during the search whatever its length; the rows
+record it (``fault_window``, ``reference_time``). Every episode becomes one row of the results file
 (JSON lines): its parameters, ``key`` (a hash of the parameters and seed),
 ``status`` ("ok" or "error", with ``error``), ``wall_time`` (s), the code that
 ran it (``swarmsearch_version``, and ``git_commit`` when the package runs from a
@@ -43,7 +56,8 @@ its rows would mix with theirs. An episode that raises records an error row and
 the sweep goes on; error rows count as done (delete them from the file to run
 those episodes again).
 
-Policies are names of :data:`swarmsearch_env.policies.POLICIES` or
+Policies are names of :data:`swarmsearch_env.policies.POLICIES` (``NAME@PRESET`` for a
+preset, e.g. ``mechanical-pso@paper``), learned models (``ppo-shielded:PATH``) or
 ``import:module:factory``, a callable ``factory(env, **params) -> policy``.
 
 On a Ray cluster (``--address``) the driver ships its swarmsearch_env to the workers
@@ -95,9 +109,12 @@ from .scenario import (
 
 GRID_AXES = ("scenario", "n_robots", "policy", "fault_kind", "fault_fraction")
 LAYOUTS = ("scenario", "per_seed")
+FAULT_TIMINGS = ("seconds", "search")  # fault_window in s, or in fractions of the search
+NO_FAULT = "none"  # the fault kind of the fault-free cells' rows (fraction 0)
 BACKENDS = ("local", "ray")
 _SPEC_KEYS = ("name", "grid", "seeds", "seed_start", "max_time", "layout", "fault_window",
-              "fault_duration", "fault_params", "policy_params", "faults", "env_options", "out")
+              "fault_timing", "fault_duration", "fault_params", "policy_params", "faults",
+              "env_options", "out")
 # env options that the sweep itself sets, or that would drop the scenario's faults
 _RESERVED_ENV_OPTIONS = ("self", "scenario", "n_robots", "max_time", "layout_seed",
                          "randomize_layout", "render_mode", "render_size")
@@ -123,6 +140,7 @@ class SweepSpec:
     max_time: float | None = None
     layout: str = "scenario"
     fault_window: tuple[float, float] | None = None
+    fault_timing: str = "seconds"  # one of FAULT_TIMINGS
     fault_duration: float | None = None
     fault_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     policy_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
@@ -141,29 +159,62 @@ class SweepSpec:
                 for s in self.scenarios for n in self.n_robots for p in self.policies
                 for k in self.fault_kinds for f in self.fault_fractions]
 
-    def tasks(self) -> list[dict[str, Any]]:
+    def tasks(self, reference_times: Mapping[tuple, float] | None = None
+              ) -> list[dict[str, Any]]:
         """One JSON-safe task per episode (seed-major, so early rows cover every cell).
+
+        The fault-free cells (fraction 0) come once per scenario, swarm size and policy,
+        with fault kind "none". With ``fault_timing`` "search", the faulted cells need
+        ``reference_times``, (scenario, n_robots, policy) -> the fault-free median search
+        time, s (see :func:`reference_times`); without them only the fault-free tasks come.
+
+        Args:
+            reference_times: as above, or None.
 
         Returns:
             One dict per (seed, cell): ``{"key": task_key(params), "sweep": name,
             "params": params}``, params the cell's axes, the seed and the sweep's settings.
         """
         out = []
+        search = self.fault_timing == "search"
         for seed in self.seeds:
+            seen: set[str] = set()
             for cell in self.cells():
+                faulted = cell["fault_fraction"] > 0
+                if not faulted:  # the same episodes under every kind: once, as kind "none"
+                    cell = {**cell, "fault_kind": NO_FAULT}
+                window = list(self.fault_window) if self.fault_window and faulted else None
+                extra: dict[str, Any] = {}
+                if search and faulted:
+                    if reference_times is None or (cell["scenario"], cell["n_robots"],
+                                                     cell["policy"]) not in reference_times:
+                        continue  # no fault-free run to time it by (yet)
+                    else:
+                        ref = reference_times[(cell["scenario"], cell["n_robots"],
+                                               cell["policy"])]
+                        fractions = window or [0.0, 1.0]
+                        window = [round(f * ref, 6) for f in fractions]
+                        extra = {"fault_timing": "search", "fault_window_search": fractions,
+                                 "reference_time": ref}
+                kind, _, how = cell["fault_kind"].partition(":")
                 params = {
                     **cell,
                     "seed": seed,
                     "max_time": self.max_time,
                     "layout": self.layout,
-                    "fault_window": list(self.fault_window) if self.fault_window else None,
+                    "fault_window": window,
                     "fault_duration": self.fault_duration,
-                    "fault_params": dict(self.fault_params.get(cell["fault_kind"], {})),
+                    "fault_params": ({**self.fault_params.get(kind, {}), **_how(how)}
+                                     if faulted else {}),
                     "policy_params": dict(self.policy_params.get(cell["policy"], {})),
                     "faults": [dict(f) for f in self.faults],
                     "env_options": dict(self.env_options),
+                    **extra,
                 }
-                out.append({"key": task_key(params), "sweep": self.name, "params": params})
+                key = task_key(params)
+                if key not in seen:
+                    seen.add(key)
+                    out.append({"key": key, "sweep": self.name, "params": params})
         return out
 
     def env_config(self) -> EnvConfig:
@@ -177,6 +228,42 @@ class SweepSpec:
             ValueError: for a bad option value (naming the field).
         """
         return task_env_config({"max_time": self.max_time, "env_options": self.env_options})
+
+
+def _how(how: str) -> dict[str, Any]:
+    """The fault params of the ``HOW`` of a ``KIND:HOW`` fault kind."""
+    from .scenario import FAULT_SELECTS, FAULT_TRIGGERS
+
+    if not how:
+        return {}
+    if how in FAULT_SELECTS:
+        return {"select": how}
+    if how in FAULT_TRIGGERS:
+        return {"trigger": how}
+    raise ValueError(f"unknown fault mode {how!r}; known: "
+                     f"{', '.join(FAULT_SELECTS[1:] + FAULT_TRIGGERS[1:])}")
+
+
+def reference_times(tasks: Iterable[Mapping[str, Any]], rows: Iterable[Mapping[str, Any]]
+                    ) -> dict[tuple, float]:
+    """(scenario, n_robots, policy) -> the median search time of its fault-free episodes, s
+    (a run that did not find the target counting as its episode's length, ``time``).
+
+    Args:
+        tasks: the fault-free tasks (of :meth:`SweepSpec.tasks` without reference times).
+        rows: results rows; the tasks' rows with status "ok" count.
+
+    Returns:
+        The medians, by cell (the cells with no such row are left out).
+    """
+    by_key = {row["key"]: row for row in rows if row.get("status") == "ok"}
+    times: dict[tuple, list[float]] = {}
+    for task in tasks:
+        p, row = task["params"], by_key.get(task["key"])
+        if row is not None and not p["fault_fraction"]:
+            key = (p["scenario"], p["n_robots"], p["policy"])
+            times.setdefault(key, []).append(float(row["time"]))
+    return {key: float(np.median(v)) for key, v in times.items()}
 
 
 def task_env_config(params: Mapping[str, Any]) -> EnvConfig:
@@ -265,9 +352,15 @@ class _Reader:
         return None if x is None else self.integer(x, path, 1)
 
     def fault_kind(self, x: object, path: str) -> str:
-        if x not in FAULT_KINDS:
-            raise self.fail(path, x, f"unknown fault kind; known: {', '.join(FAULT_KINDS)}")
-        return str(x)
+        kind, _, how = str(x).partition(":")
+        if not isinstance(x, str) or kind not in FAULT_KINDS:
+            raise self.fail(path, x, f"unknown fault kind; known: {', '.join(FAULT_KINDS)}, "
+                            "each optionally :HOW (e.g. dropout:swarm_best)")
+        try:
+            _how(how)
+        except ValueError as exc:
+            raise self.fail(path, x, str(exc)) from None
+        return x
 
     def fraction(self, x: object, path: str) -> float:
         return self.number(x, path, 0.0, 1.0)
@@ -336,6 +429,19 @@ def sweep_spec_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Swe
         if t1 < t0:
             raise r.fail("fault_window", w, "t1 must not be before t0")
         kw["fault_window"] = (t0, t1)
+    if "fault_timing" in d:
+        if d["fault_timing"] not in FAULT_TIMINGS:
+            raise r.fail("fault_timing", d["fault_timing"],
+                         f"expected one of {', '.join(FAULT_TIMINGS)}")
+        kw["fault_timing"] = d["fault_timing"]
+        if kw["fault_timing"] == "search":
+            if 0.0 not in kw.get("fault_fractions", SweepSpec.fault_fractions):
+                raise r.fail("fault_timing", "search", "needs fault_fraction 0 in the grid "
+                             "(the fault-free cells give the search times)")
+            w = kw.get("fault_window")
+            if w is not None and w[1] > 1.0:
+                raise r.fail("fault_window", list(w), "with fault_timing search, fractions "
+                             "of the search time in [0, 1]")
     if d.get("fault_duration") is not None:
         kw["fault_duration"] = r.number(d["fault_duration"], "fault_duration", positive=True)
     fault_params = r.mapping(d.get("fault_params"), "fault_params", FAULT_KINDS)
@@ -420,7 +526,12 @@ def check_spec(spec: SweepSpec, source: str = "<spec>") -> None:
         spec.env_config()
     except (ValueError, TypeError) as exc:
         raise SweepSpecError(f"{source}: env_options: {exc}") from exc
-    probe = spec.tasks()[: len(spec.cells())]  # first seed of every cell
+    # the first seed of every cell (faulted cells of fault_timing "search" timed by 1 s)
+    placeholder = {(c["scenario"], c["n_robots"], c["policy"]): 1.0 for c in spec.cells()}
+    try:
+        probe = [t for t in spec.tasks(placeholder) if t["params"]["seed"] == spec.seeds[0]]
+    except ValueError as exc:  # a fault kind's :HOW
+        raise SweepSpecError(f"{source}: grid.fault_kind: {exc}") from exc
     for task in probe:
         params = task["params"]
         where = (f"{source}: cell scenario={params['scenario']}, n_robots={params['n_robots']}, "
@@ -455,6 +566,7 @@ def _check_policy(name: str, params: Mapping[str, Any]) -> None:
         return
     from .policies import make_config
 
+    name, params = split_policy(name, params)
     make_config(name, **params)
 
 
@@ -507,7 +619,8 @@ def task_scenario(params: Mapping[str, Any], scenario_yaml: str | None = None) -
         fault_params = {"fraction": params["fault_fraction"], **params["fault_params"]}
         if params["fault_window"] is not None:
             fault_params["window"] = list(params["fault_window"])
-        faults.append({"kind": params["fault_kind"], "duration": params["fault_duration"],
+        faults.append({"kind": params["fault_kind"].partition(":")[0],
+                       "duration": params["fault_duration"],
                        "params": fault_params})
     data["faults"] = faults
     return scenario_from_dict(data, f"{params['scenario']} (sweep cell)")
@@ -603,10 +716,10 @@ def run_job(tasks: Sequence[Mapping[str, Any]], arenas: int | None = None
     first = tasks[0]["params"]
     try:
         scenarios = [task_scenario(t["params"], t.get("scenario_yaml")) for t in tasks]
-        params = dict(first["policy_params"])
+        policy, params = split_policy(first["policy"], first["policy_params"])
         preset = params.pop("preset", None)
         metrics = run_batched_episodes(
-            first["policy"], [int(t["params"]["seed"]) for t in tasks],
+            policy, [int(t["params"]["seed"]) for t in tasks],
             n_arenas=min(len(tasks), arenas or len(tasks)),
             preset=preset, policy_params=params, scenarios=scenarios,
             config=task_env_config(first))
@@ -627,11 +740,12 @@ def _batchable(params: Mapping[str, Any]) -> bool:
     from .policies.sb3 import is_learned
 
     _, plumbing = split_options(params["env_options"])
-    policy = params["policy"]
+    policy, _ = split_policy(params["policy"], {})
     return (policy in POLICIES or is_learned(policy)) and not plumbing
 
 
 JOB_ROUNDS = 4  # a job holds up to this many arenas' worth of episodes
+MIN_JOBS_PER_CELL = 2  # a cell's episodes split into at least this many jobs (if > arenas)
 
 
 def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[str, Any]]]:
@@ -640,7 +754,8 @@ def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[st
 
     A job runs ``arenas`` episodes at a time, an arena that ends taking the next (see
     :func:`run_job`), so that few arenas idle while the last episodes finish; it holds up
-    to ``JOB_ROUNDS * arenas`` episodes (a killed sweep reruns the running jobs whole). A
+    to ``JOB_ROUNDS * arenas`` episodes (a killed sweep reruns the running jobs whole), and
+    a cell of more than ``arenas`` episodes makes at least ``MIN_JOBS_PER_CELL`` jobs. A
     cell whose episodes cannot share a core (a learned or imported policy) gets a job per
     episode. The jobs do not depend on the number of workers, so neither do the rows: an
     episode runs in the same arena of the same job whatever runs the jobs. A sweep with
@@ -659,10 +774,12 @@ def make_jobs(tasks: Sequence[dict[str, Any]], arenas: int) -> list[list[dict[st
     for task in tasks:
         cell = {k: v for k, v in task["params"].items() if k != "seed"}
         cells.setdefault(task_key(cell), []).append(task)
-    size = JOB_ROUNDS * arenas
     jobs: list[list[dict[str, Any]]] = []
     for group in cells.values():
         if _batchable(group[0]["params"]):
+            # at least MIN_JOBS_PER_CELL jobs of a cell that fills more than one arena set,
+            # so that a small sweep keeps two workers busy
+            size = min(JOB_ROUNDS * arenas, max(arenas, -(-len(group) // MIN_JOBS_PER_CELL)))
             jobs += [group[i:i + size] for i in range(0, len(group), size)]
         else:  # learned or imported policies run one env per episode: a job each
             jobs += [[task] for task in group]
@@ -703,12 +820,30 @@ def _failed_row(task: Mapping[str, Any], exc: Exception) -> dict[str, Any]:
     return row
 
 
+def split_policy(name: str, params: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
+    """A grid's policy ``NAME@PRESET`` (e.g. ``mechanical-pso@paper``) as the registered name
+    and its params with ``preset``; other names as they are.
+
+    Args:
+        name: the grid's policy.
+        params: its ``policy_params``.
+
+    Returns:
+        ``(name, params)``.
+    """
+    if name.startswith(_IMPORT_PREFIX) or "@" not in name or ":" in name:
+        return name, dict(params)
+    base, _, preset = name.partition("@")
+    return base, {**params, "preset": preset}
+
+
 def make_task_policy(name: str, env: Any, params: Mapping[str, Any]) -> Any:
-    """A policy by registered name, or ``import:module:factory``."""
+    """A policy by registered name (``NAME@PRESET`` too), or ``import:module:factory``."""
     if name.startswith(_IMPORT_PREFIX):
         return _import_factory(name)(env, **params)
     from .policies import make_policy
 
+    name, params = split_policy(name, params)
     return make_policy(name, env, **params)
 
 
@@ -876,7 +1011,7 @@ class SweepSummary:
 
 def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
               backend: str = "local", workers: int | None = None, address: str | None = None,
-              progress: bool = True, arenas: int = 1) -> SweepSummary:
+              progress: bool = True, arenas: int = 8) -> SweepSummary:
     """Run the episodes of ``spec`` missing from ``out`` and append their rows.
 
     Args:
@@ -886,7 +1021,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
         workers: processes or Ray CPUs (see below).
         address: a Ray cluster's HEAD:PORT.
         progress: a progress bar on stderr.
-        arenas: episodes of a cell side by side per job (see below).
+        arenas: episodes of a cell side by side per job (see below; default 8, 1 for one
+            env per episode).
 
     Returns:
         The :class:`SweepSummary` (counts, wall time, the spec's rows).
@@ -896,7 +1032,7 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
     calls this needs the usual ``if __name__ == "__main__":`` guard; they exit
     when this process dies, however it dies (SIGKILL included). ``arenas`` > 1 runs up
     to that many episodes of a cell side by side in one core per job (:func:`run_job`;
-    hand-written policies), several times faster per worker; their rows are those of one
+    hand-written and learned policies), several times faster per worker; their rows are those of one
     env per episode (:func:`run_job`), and the same whatever ``workers``.
     """
     if backend not in BACKENDS:
@@ -908,16 +1044,24 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
         _import_ray()  # a clear error before the results file is touched
     path = Path(out or spec.out or f"{spec.name}.jsonl")
     results = ResultsFile(path)
-    tasks = spec.tasks()
+    tasks = spec.tasks()  # with fault_timing "search": the fault-free ones first
+    search = spec.fault_timing == "search"
+    total = len(tasks) + (len(spec.seeds) * sum(c["fault_fraction"] > 0 for c in spec.cells())
+                          if search else 0)
     keys = {t["key"] for t in tasks}
     results.open()  # lock first, then read: no other sweep can append meanwhile
     try:
-        existing = [row for row in results.read(repair=True) if row.get("key") in keys]
+        every = results.read(repair=True)
+        existing = [row for row in every if row.get("key") in keys]
+        if search:
+            later = spec.tasks(reference_times(tasks, existing))  # known if phase 1 was done
+            existing += [row for row in every if row.get("key") in
+                         {t["key"] for t in later} - keys]
         _warn_other_code(path, existing)
         done = {row["key"] for row in existing}
         todo = [t for t in tasks if t["key"] not in done]
         start = time.perf_counter()
-        bar = _progress_bar(spec.name, len(tasks), len(done), progress)
+        bar = _progress_bar(spec.name, total, len(done), progress)
         errors = 0
 
         def on_row(row: dict[str, Any]) -> None:
@@ -930,23 +1074,34 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
             bar.set_postfix(errors=errors, refresh=False)
 
         try:
-            if todo:
-                # the jobs of the whole sweep, so that a resumed sweep runs each episode in
-                # the arena and job it had: a partly done job runs whole, writing only the
-                # rows it lacked (the same rows as an uninterrupted sweep)
-                jobs = [job for job in make_jobs(tasks, arenas)
+            # the jobs of the whole sweep, so that a resumed sweep runs each episode in
+            # the arena and job it had: a partly done job runs whole, writing only the
+            # rows it lacked (the same rows as an uninterrupted sweep)
+            def run(batch: list[dict[str, Any]]) -> None:
+                jobs = [job for job in make_jobs(batch, arenas)
                         if any(t["key"] not in done for t in job)]
+                if not jobs:
+                    return
                 if backend == "ray":
                     _run_ray(jobs, workers, address, on_row, arenas)
                 else:
                     _run_local(jobs, workers or os.cpu_count() or 1, on_row, arenas)
+
+            run(tasks)
+            if search:  # phase 2: the faulted cells, timed by the fault-free searches
+                first = [row for row in _unique(results.read()) if row.get("key") in keys]
+                faulted = spec.tasks(reference_times(tasks, first))
+                faulted = [t for t in faulted if t["params"]["fault_fraction"] > 0]
+                todo += [t for t in faulted if t["key"] not in done]
+                keys |= {t["key"] for t in faulted}
+                run(faulted)
         finally:
             bar.close()
         wall = time.perf_counter() - start
     finally:
         results.close()
     rows = [row for row in _unique(results.read()) if row.get("key") in keys]
-    return SweepSummary(path, len(tasks), len(done), len(todo),
+    return SweepSummary(path, total, len(done), len(todo),
                         sum(row.get("status") != "ok" for row in rows), wall, rows)
 
 
@@ -1207,7 +1362,10 @@ _GROUP = ("scenario", "fault_kind", "n_robots", "policy", "fault_fraction")
 
 
 def summarize(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One line per cell: episodes, errors, success rate (95 % Wilson interval), search times.
+    """One line per cell: episodes, errors, success rate (95 % Wilson interval), search times,
+    the failures scheduled and realised.
+
+    The fault-free cells (fault kind "none") are shown for every fault kind of the rows.
 
     Args:
         rows: results rows (of :class:`ResultsFile`); error rows count as ``errors`` only.
@@ -1215,18 +1373,29 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
     Returns:
         One dict per cell (scenario, fault_kind, n_robots, policy, fault_fraction), sorted,
         with ``episodes``, ``errors``, ``success_rate`` and its ``success_lo95`` /
-        ``success_hi95``, ``search_time_mean`` / ``_median`` (s, successful runs),
-        ``failed_mean`` and ``realised_fraction`` (None where there is nothing to count).
+        ``success_hi95``, ``search_time_mean`` / ``_median`` / ``_p90`` (s, successful runs),
+        ``failed_mean``, ``scheduled_fraction`` (the fraction rounded to whole robots),
+        ``realised_fraction`` (None where there is nothing to count), ``unfired`` and
+        ``pending`` (faults whose trigger never came, and whose time never came, per run).
     """
+    rows = list(rows)
     cells: dict[tuple, list[Mapping[str, Any]]] = {}
     for row in rows:
         cells.setdefault(tuple(row.get(k) for k in _GROUP), []).append(row)
+    kinds = sorted({row.get("fault_kind") for row in rows} - {NO_FAULT}, key=_sort_key)
+    for (scenario, kind, n, policy, fraction), group in list(cells.items()):
+        if kind == NO_FAULT and kinds:  # the fault-free runs, for every kind
+            del cells[(scenario, kind, n, policy, fraction)]
+            for other in kinds:
+                cells.setdefault((scenario, other, n, policy, fraction), group)
     table = []
     for cell, group in sorted(cells.items(), key=lambda kv: tuple(map(_sort_key, kv[0]))):
         ok = [r for r in group if r.get("status") == "ok"]
         wins = [r for r in ok if r.get("success")]
         times = np.array([r["search_time"] for r in wins if r.get("search_time") is not None])
         lo, hi = _wilson(len(wins), len(ok))
+        n = ok[0].get("n_robots") if ok else None
+        fraction = cell[-1] or 0.0
         table.append({
             **dict(zip(_GROUP, cell, strict=True)),
             "episodes": len(ok),
@@ -1236,10 +1405,19 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "success_hi95": hi,
             "search_time_mean": float(times.mean()) if times.size else None,
             "search_time_median": float(np.median(times)) if times.size else None,
+            "search_time_p90": float(np.percentile(times, 90)) if times.size else None,
             "failed_mean": float(np.mean([r.get("n_failed", 0) for r in ok])) if ok else None,
-            "realised_fraction": _mean_realised(ok),
+            "scheduled_fraction": round(fraction * n) / n if n else None,
+            "realised_fraction": _mean_realised(ok) if fraction else (0.0 if ok else None),
+            "unfired": _mean_of(ok, "fault_plan.unfired") if fraction else None,
+            "pending": _mean_of(ok, "fault_plan.pending") if fraction else None,
         })
     return table
+
+
+def _mean_of(rows: Sequence[Mapping[str, Any]], key: str) -> float | None:
+    values = [r[key] for r in rows if r.get(key) is not None]
+    return float(np.mean(values)) if values and len(values) == len(rows) else None
 
 
 def realised_fraction(row: Mapping[str, Any]) -> float | None:
@@ -1248,18 +1426,20 @@ def realised_fraction(row: Mapping[str, Any]) -> float | None:
     The scheduled fraction is rounded to whole robots, and a robot due to fail after
     the search ended never does: the robots that dropped out (the row's ``failed``) for
     dropout, the robots whose fault of the cell's kind started (``fault_events``) else.
+    The scenario's own faults count too (e.g. Sec. 4.2's robot 4).
     """
     n = row.get("n_robots")
     if not n:
         return None
-    if row.get("fault_kind") == "dropout":
+    kind = str(row.get("fault_kind") or "").partition(":")[0]
+    if kind == "dropout":
         failed = row.get("failed")
         return None if failed is None else len(set(json.loads(failed))) / n
     events = row.get("fault_events")
     if events is None:
         return None
     hit = {e.get("robot") for e in json.loads(events)
-           if e.get("kind") == row.get("fault_kind") and e.get("phase") == "start"}
+           if e.get("kind") == kind and e.get("phase") == "start"}
     return len(hit) / n
 
 
@@ -1299,7 +1479,8 @@ def markdown_table(table: Sequence[Mapping[str, Any]]) -> str:
         The table's Markdown text, a line per cell ("-" for None).
     """
     columns = [*_GROUP, "episodes", "errors", "success_rate", "success_lo95", "success_hi95",
-               "search_time_mean", "search_time_median", "failed_mean", "realised_fraction"]
+               "search_time_mean", "search_time_median", "failed_mean", "scheduled_fraction",
+               "realised_fraction", "unfired", "pending"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for line in table:
         lines.append("| " + " | ".join(_fmt(line.get(c)) for c in columns) + " |")
@@ -1316,7 +1497,8 @@ def _column(group: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
 
 def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[str],
                  title: str = "sweep") -> dict[str, Path]:
-    """Plot success rate and search time against failure fraction; write the table (MD, CSV).
+    """Plot success rate and search time against the share failed, as small multiples (a
+    panel per scenario, a line per policy); write the table (MD, CSV).
 
     Args:
         rows: results rows.
@@ -1324,14 +1506,10 @@ def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[s
         title: the report's title.
 
     Returns:
-        The files written: ``"markdown"`` (summary.md), ``"csv"`` (summary.csv) and
-        ``"plot"`` (success_vs_failures.png).
+        The files written: ``"markdown"`` (summary.md), ``"csv"`` (summary.csv), ``"plot"``
+        (success_vs_failures.png, the first fault kind and swarm size) and, for each other
+        pair, ``"plot:KIND:N"`` (success_vs_failures-KIND-N.png).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     table = summarize(rows)
@@ -1343,59 +1521,70 @@ def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[s
         writer.writeheader()
         writer.writerows(table)
 
-    lines: dict[tuple, list[Mapping[str, Any]]] = {}
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
     for line in table:
-        lines.setdefault((line["scenario"], line["fault_kind"], line["n_robots"],
-                          line["policy"]), []).append(line)
-    several = {i: len({k[i] for k in lines}) > 1 for i in range(2)}
-    realised = all(g["realised_fraction"] is not None for group in lines.values()
-                   for g in group)
-    # lines that coincide (policies that both always find the target) must both show:
-    # each line is shifted sideways by its own small offset and has its own marker and dash
-    where = {key: 100 * _column(group, "realised_fraction" if realised else "fault_fraction")
-             for key, group in lines.items()}
-    span = max([float(x.max()) for x in where.values()] + [1.0])
-    step = 0.012 * span if len(lines) > 1 else 0.0
-    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4.6))
-    for k, ((scenario, kind, n, policy), group) in enumerate(lines.items()):
-        x = where[scenario, kind, n, policy] + step * (k - (len(lines) - 1) / 2)
-        rate = _column(group, "success_rate")
-        low, high = _column(group, "success_lo95"), _column(group, "success_hi95")
-        label = f"{policy}, {n if n is not None else 'scenario'} robots"
-        label += f", {scenario}" if several[0] else ""
-        label += f", {kind}" if several[1] else ""
-        style = {"marker": _MARKERS[k % len(_MARKERS)], "ls": _DASHES[k % len(_DASHES)],
-                 "color": f"C{k % 10}", "mfc": "white" if k % 2 else None, "label": label}
-        ax_s.errorbar(x, 100 * rate, yerr=[100 * (rate - low), 100 * (high - rate)],
-                      capsize=3, **style)
-        ax_t.plot(x, _column(group, "search_time_mean"), **style)
-    xlabel = ("robots that failed, % of the swarm (mean of the runs)" if realised
-              else "robots scheduled to fail, % of the swarm")
-    for ax in (ax_s, ax_t):
-        ax.set_xlabel(xlabel)
-        ax.grid(alpha=0.3)
-    ax_s.set_ylabel("success rate, % (95 % interval)")
-    ax_s.set_ylim(-2, 104)
-    ax_t.set_ylabel("mean search time of successful runs, s")
-    ax_t.set_ylim(bottom=0)
-    ax_s.legend(fontsize=8, loc="lower left")
-    notes = []
-    if realised:
-        scheduled = ", ".join(f"{100 * f:g}" for f in sorted({g["fault_fraction"] for g in table}))
-        notes.append(f"x: the share of the swarm that failed, mean of each cell's runs "
-                     f"(scheduled: {scheduled} %, rounded to whole robots; a robot due to "
-                     "fail after the search ended never does).")
-    if step:
-        shift = step * (len(lines) - 1) / 2
-        notes.append(f"Each line is shifted sideways by up to \u00b1{shift:.2g} points, so "
-                     "that lines that coincide both show.")
-    fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.05 if notes else 0, 1, 1))
-    if notes:
-        fig.text(0.01, 0.01, "\n".join(notes), fontsize=7, color="0.3")
-    fig.savefig(paths["plot"], dpi=120)
-    plt.close(fig)
+        groups.setdefault((line["fault_kind"], line["n_robots"]), []).append(line)
+    for k, ((kind, n), group) in enumerate(groups.items()):
+        name = "plot" if k == 0 else f"plot:{kind}:{n}"
+        file = ("success_vs_failures.png" if k == 0 else
+                f"success_vs_failures-{str(kind).replace(':', '-')}-{n}.png")
+        paths[name] = out / file
+        _small_multiples(group, paths[name], f"{title}: {kind}, {n} robots")
     return paths
+
+
+def _small_multiples(table: Sequence[Mapping[str, Any]], path: Path, title: str) -> None:
+    """A panel per scenario (success above, median search time below), a line per policy
+    with its 95 % band, against the share of the swarm failed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenarios = sorted({t["scenario"] for t in table}, key=_sort_key)
+    policies = sorted({t["policy"] for t in table}, key=_sort_key)
+    realised = all(t["realised_fraction"] is not None for t in table)
+    cols = len(scenarios)
+    fig, axes = plt.subplots(2, cols, figsize=(2.9 * cols + 1.2, 5.6), squeeze=False,
+                             sharex=True)
+    step = 0.8 if len(policies) > 1 else 0.0  # points: lines that coincide both show
+    for c, scenario in enumerate(scenarios):
+        ax_s, ax_t = axes[0, c], axes[1, c]
+        for k, policy in enumerate(policies):
+            line = sorted((t for t in table if t["scenario"] == scenario
+                           and t["policy"] == policy), key=lambda t: t["fault_fraction"])
+            if not line:
+                continue
+            x = 100 * _column(line, "realised_fraction" if realised else "scheduled_fraction")
+            x = x + step * (k - (len(policies) - 1) / 2)
+            rate = 100 * _column(line, "success_rate")
+            low, high = 100 * _column(line, "success_lo95"), 100 * _column(line, "success_hi95")
+            style = {"marker": _MARKERS[k % len(_MARKERS)], "ls": _DASHES[k % len(_DASHES)],
+                     "color": f"C{k % 10}", "ms": 4, "label": str(policy)}
+            ax_s.fill_between(x, low, high, color=f"C{k % 10}", alpha=0.12, lw=0)
+            ax_s.plot(x, rate, **style)
+            ax_t.plot(x, _column(line, "search_time_median"), **style)
+        ax_s.set_title(str(scenario), fontsize=9)
+        ax_s.set_ylim(-2, 104)
+        ax_t.set_ylim(bottom=0)
+        for ax in (ax_s, ax_t):
+            ax.grid(alpha=0.3)
+            ax.tick_params(labelsize=8)
+        ax_t.set_xlabel("failed, % of the swarm", fontsize=8)
+    axes[0, 0].set_ylabel("success, % (95 % band)", fontsize=8)
+    axes[1, 0].set_ylabel("median search time, s\n(runs that found it)", fontsize=8)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right", fontsize=8, frameon=False)
+    note = ("x: the share that failed, mean of each cell's runs" if realised
+            else "x: the share scheduled to fail, rounded to whole robots")
+    fig.suptitle(title, fontsize=10)
+    if step:
+        note += (f"; lines shifted by up to \u00b1{step * (len(policies) - 1) / 2:.1f} points "
+                 "so that lines that coincide both show")
+    fig.text(0.01, 0.01, note, fontsize=7, color="0.3")
+    fig.tight_layout(rect=(0, 0.03, 1 - 1.3 / (2.9 * cols + 1.2), 0.97))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------ command line
@@ -1415,13 +1604,16 @@ def main_sweep(args: Any) -> int:
     """
     spec = load_sweep_spec(args.spec)
     out = args.out or spec.out or str(Path(args.spec).with_suffix(".jsonl"))
+    if Path(out).is_dir():
+        raise ValueError(f"--out {out}: a folder; give the results file (JSON lines), e.g. "
+                         f"{Path(out) / (spec.name + '.jsonl')}")
     workers = args.workers
     if workers is not None and workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     try:
         summary = run_sweep(spec, out, backend=args.backend, workers=workers,
                             address=args.address, progress=True,
-                            arenas=getattr(args, "arenas", 1))
+                            arenas=getattr(args, "arenas", 8))
     except RuntimeError as exc:  # Ray missing, results file locked by another sweep
         print(f"swarmsearch sweep: error: {exc}", file=sys.stderr)
         return 2
@@ -1438,6 +1630,8 @@ def main_sweep(args: Any) -> int:
 
 __all__ = [
     "BACKENDS",
+    "FAULT_TIMINGS",
+    "NO_FAULT",
     "GRID_AXES",
     "LAYOUTS",
     "ResultsFile",
@@ -1449,6 +1643,8 @@ __all__ = [
     "load_sweep_spec",
     "main_sweep",
     "markdown_table",
+    "reference_times",
+    "split_policy",
     "make_jobs",
     "run_job",
     "run_sweep",

@@ -258,6 +258,7 @@ def test_the_report_shows_lines_that_coincide_and_counts_the_robots_that_did_fai
     assert first > 0.4 * second and second > 0.4 * first, (first, second)
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_rows_as_local(tmp_path: Path) -> None:
     import ray  # the ray extra, which the README's test command installs
 
@@ -517,6 +518,7 @@ def _shipped_code() -> dict[str, str]:
             "sweeps": Path(swarmsearch_env.sweeps.__file__).read_text()}
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_cluster_ships_its_code_and_survives_a_node_lost_mid_sweep(
         ray_cluster: Any, tmp_path: Path) -> None:
     import tempfile
@@ -596,16 +598,17 @@ def test_episodes_side_by_side_give_the_rows_of_one_env_each(tmp_path: Path) -> 
     spec = sweep_spec_from_dict(d)
     from swarmsearch_env.sweeps import make_jobs, run_job
 
-    # a job: up to JOB_ROUNDS arenas' worth of a cell's episodes, whatever the workers; an
+    # a job: up to JOB_ROUNDS arenas' worth of a cell's episodes, whatever the workers, and
+    # a cell of more than an arena set in two jobs at least (two workers busy); an
     # imported policy's episodes run one env each, a job each
-    assert sorted(len(j) for j in make_jobs(spec.tasks(), 4)) == [1] * 10 + [5, 5]
+    assert sorted(len(j) for j in make_jobs(spec.tasks(), 4)) == [1] * 12 + [4, 4]
     many = sweep_spec_from_dict({**d, "seeds": 100})
     assert {len(j) for j in make_jobs(many.tasks(), 4)} == {16, 4, 1}
     jobs = make_jobs(spec.tasks(), 2)
-    assert sorted(len(j) for j in jobs) == [1] * 10 + [5, 5]
+    assert sorted(len(j) for j in jobs) == [1] * 10 + [2, 2, 3, 3]
     assert all(len({t["params"]["n_robots"] for t in j}) == 1 for j in jobs)
     alone = by_key(run_sweep(spec, tmp_path / "a.jsonl", workers=1, progress=False).rows)
-    # jobs of 5 episodes in 2 arenas: an arena that ends takes the job's next episode
+    # jobs of 3 episodes in 2 arenas: an arena that ends takes the job's next episode
     shared = run_sweep(spec, tmp_path / "b.jsonl", workers=2, progress=False, arenas=2)
     assert shared.errors == 0
     together = by_key(shared.rows)
