@@ -858,10 +858,13 @@ def _uncertainty(jac: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def _to_value_std(name: str, x: float, var: float, default: float) -> tuple[float, float]:
+    """A fitted parameter and its std from its fit coordinate ``x``, within the bounds that
+    :meth:`_Model.params` simulates with (a delay in [0, MAX_DRIVE_DELAY], a log-scale
+    parameter within e^+-5 of its default), so that the value reported is the one fitted."""
     sd = math.sqrt(max(var, 0.0))
     if name == "drive_delay":
-        return x * _DELAY_SCALE, sd * _DELAY_SCALE
-    value = default * math.exp(x)
+        return float(np.clip(x * _DELAY_SCALE, 0.0, MAX_DRIVE_DELAY)), sd * _DELAY_SCALE
+    value = default * math.exp(float(np.clip(x, -5, 5)))
     return value, value * sd  # log scale: relative error = sd
 
 
@@ -1002,7 +1005,7 @@ def fit(
                 sd_floor = max(min(sd_floor, 0.05), 0.5 * (delay_range[1] - delay_range[0]))
                 rel_floor[name] = sd_floor / DELAY_TOLERANCE * max_relative_error
             else:
-                rel_floor[name] = sd_floor / abs(value)
+                rel_floor[name] = sd_floor / abs(value) if value else math.inf
         if model.fit_scale:  # on the same footing: its tolerance is SCALE_TOLERANCE
             sd_floor = math.sqrt(max(cov[-1, -1], nominal[-1, -1]))
             rel_floor["odometry_scale_error"] = sd_floor / SCALE_TOLERANCE * max_relative_error

@@ -62,6 +62,9 @@ def check_finite(name: str, value: Any) -> float:
     return x
 
 
+MAX_K_NEIGHBOURS = 64  # neighbours in an observation: beyond it a typo, not a design
+
+
 def check_int(name: str, value: Any, minimum: int) -> int:
     """An integer >= ``minimum`` (numpy integers too, not bools) as an int."""
     if (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
@@ -155,7 +158,11 @@ class EnvConfig:
         put("layout_family", check_choice("layout_family", self.layout_family,
                                           LAYOUT_FAMILIES))
         put("action_type", check_choice("action_type", self.action_type, ACTION_TYPES))
-        put("k_neighbours", check_int("k_neighbours", self.k_neighbours, 0))
+        k = check_int("k_neighbours", self.k_neighbours, 0)
+        if k > MAX_K_NEIGHBOURS:
+            raise ValueError(f"k_neighbours must be at most {MAX_K_NEIGHBOURS} (5 values each "
+                             f"in every robot's observation), got {k}")
+        put("k_neighbours", k)
         weights = self.reward_weights
         if isinstance(weights, Mapping):  # e.g. from a YAML sweep spec
             unknown = sorted(set(weights) - {f.name for f in dataclasses.fields(RewardWeights)})

@@ -204,6 +204,10 @@ class SwarmSearchEnv(ParallelEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
+        if (isinstance(render_size, bool) or not isinstance(render_size, (int, np.integer))
+                or not 16 <= render_size <= 4096):
+            raise ValueError(f"render_size must be the frame's side, an integer of 16-4096 "
+                             f"pixels (the frames are square), got {render_size!r}")
         self.core = SwarmCore(scenario, config, 1, real_robots=real_robots,
                               proxy_mode=proxy_mode, proxy_options=proxy_options)
         core = self.core
@@ -474,6 +478,8 @@ class SwarmSearchEnv(ParallelEnv):
             arena-frame velocities vx, vy (m/s), omega (rad/s), each flattened, the (N,)
             alive flags (1.0 or 0.0), the target's x, y (m) and the time (s).
         """
+        if self.core.world is None:
+            raise RuntimeError("call reset() before state()")
         world = self.world
         parts = [world.poses.ravel(), world.velocities.ravel(), self.alive.astype(float),
                  self.field.target, [self.time]]

@@ -197,21 +197,34 @@ def placements_against_obstacles(rng: np.random.Generator, n_robots: int = 8) ->
                             target=tuple(target), max_time=30.0)
 
 
-def test_robots_started_against_obstacles_all_move() -> None:
-    """50 placements, every start within 3 cm of an obstacle: nobody stays put for 30 s."""
+def placements_all_move(first: int, count: int) -> None:
+    """Placements ``first .. first + count - 1`` of one seeded sequence, every start within
+    3 cm of an obstacle: nobody stays put for 30 s. The episodes run side by side on the
+    batched core (each one that of the single env, see ``run_batched_episodes``)."""
+    from swarmsearch_env.experiments import run_batched_episodes
+
     rng = np.random.default_rng(7)
+    placements = [placements_against_obstacles(rng) for _ in range(first + count)][first:]
+    rows = run_batched_episodes("mechanical-pso", list(range(first, first + count)),
+                                n_arenas=count, scenarios=placements, max_time=30.0)
     frozen, short = [], 0
-    for trial in range(50):
-        s = placements_against_obstacles(rng)
-        env = swarmsearch_env.parallel_env(s)
-        result = drive(env, make_policy("mechanical-pso", env), 30.0, seed=trial)
-        if result["time"] < 5.0:  # found within 5 s: the others had no time to go far
+    for trial, row in enumerate(rows, start=first):
+        if row["time"] < 5.0:  # found within 5 s: the others had no time to go far
             short += 1
             continue
-        frozen += [(trial, i, round(float(p), 3)) for i, p in enumerate(result["path"])
+        frozen += [(trial, name, round(p, 3)) for name, p in row["path_length"].items()
                    if p < 0.05]
-    assert short <= 5
+    assert short <= count // 10
     assert not frozen
+
+
+def test_robots_started_against_obstacles_all_move() -> None:
+    placements_all_move(0, 20)
+
+
+@pytest.mark.slow
+def test_robots_started_against_obstacles_all_move_30_more() -> None:
+    placements_all_move(20, 30)
 
 
 @pytest.mark.parametrize("seed", [0, 3, 7, 20, 23])

@@ -191,6 +191,8 @@ def test_bad_input_is_a_clear_error_naming_it(tmp_path, capsys) -> None:
     assert "bad.yaml: frition: 0.1: unknown robot parameter" in capsys.readouterr().err
     assert main(["calibrate", "--out", out]) == 2
     assert "--real URL" in capsys.readouterr().err
+    assert main(["calibrate", "--real", closed, "--out", out]) == 2  # no --free-area
+    assert "--free-area is required with --real" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == [bad]
 
 
@@ -229,3 +231,15 @@ def test_fit_refuses_a_robot_that_did_not_move() -> None:
         ir_min=np.ones(k), current=np.zeros(k))
     with pytest.raises(RuntimeError, match="did not move"):
         fit(still)
+
+
+def test_a_drive_without_delay_fits_within_the_parameter_bounds(tmp_path) -> None:
+    """Only the mass hidden (14 kg), no delay: the delay's fit meets its bound at 0 and the
+    fit ends with params a scenario takes (it ended in "drive_delay must be ... >= 0")."""
+    with Emulator(LAB, ["robot_1"], lockstep=True, seed=0,
+                  params={"robot_1": {"mass": 14.0}}) as emu:
+        code, report = calibrate(tmp_path, emu.urls["robot_1"])
+    assert code == 0, report
+    fitted = load_robot_params(tmp_path / "robot.yaml")
+    assert fitted.get("drive_delay", 0.0) >= 0.0
+    assert abs(fitted["mass"] / 14.0 - 1.0) < 0.10

@@ -233,10 +233,13 @@ def test_200_clients_connecting_at_once_get_no_syn_retry(emulator: EmulatorProce
         start = time.monotonic()
         try:
             with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
+                # the connect alone: the kernel completes it from the listen backlog, so a
+                # busy machine's slow replies do not count, a SYN dropped and retried does
+                connected = time.monotonic() - start
                 sock.sendall(b"GET /data/bumper HTTP/1.1\r\nHost: robot\r\n"
                              b"Connection: close\r\n\r\n")
                 if sock.recv(1000).startswith(b"HTTP/1.1 200"):
-                    latencies.append(time.monotonic() - start)
+                    latencies.append(connected)
         except OSError:
             pass
 
@@ -246,7 +249,7 @@ def test_200_clients_connecting_at_once_get_no_syn_retry(emulator: EmulatorProce
     for thread in threads:
         thread.join()
     assert len(latencies) == clients
-    # a connection refused by a full listen backlog is retried by the client after 1 s
+    # a SYN dropped by a full listen backlog is retried by the client after 1 s
     assert max(latencies) < 0.9
 
 

@@ -109,6 +109,7 @@ POSE_SOURCES = ("odometry", "localisation")
 SHUTDOWN_VOLTAGE = 21.0  # V: a 2 x 12 V lead-acid robot is off at the latest here
 ARENA_TOLERANCE = 0.2  # m a measured centre may lie beyond the arena's walls
 JUMP_MARGIN = 0.1  # m a measured pose may move beyond max_speed x the time since the last
+STOP_TIMEOUT = 10.0  # s stop() waits for the thread (a round of cut-off requests is far less)
 ProxyReading = RobotReading  # what RealRobotProxy.reading() returns
 _T = TypeVar("_T")
 _UNANSWERED = ("timeouts", "connection_errors")  # no reply at all
@@ -288,6 +289,7 @@ class RealRobotProxy:
         self._good_pose_time = self._stamp  # wall time of the last good pose
         self._polls_since_good_pose = 0
         self._impossible_since: float | None = None  # first rejected pose since a good one
+        self._no_pose_since: float | None = None  # first poll round without a good pose
         self._impossible_run = 0
         self._impossible: str | None = None  # why the latest pose was rejected
         self._failed = False
@@ -372,6 +374,11 @@ class RealRobotProxy:
                 elif impossible is not None and now - impossible > self.fail_after:
                     self._fail(f"reports impossible poses: {self._impossible_run} rejected in "
                                f"{now - impossible:.1f} s, the last: {self._impossible}")
+                elif (self._no_pose_since is not None
+                      and now - self._no_pose_since > self.fail_after):
+                    # its other endpoints answer, but without a pose it cannot take part
+                    self._fail(f"answers but gave no valid {self.pose_source} pose for "
+                               f"{self.fail_after:g} s")
             return self._failed
 
     @property
@@ -455,7 +462,12 @@ class RealRobotProxy:
         self._stop.set()
         self._wake.set()
         if self._thread is not None:
-            self._thread.join()
+            # a round's requests are each cut off (REQUEST_TIMEOUTS socket timeouts), so the
+            # thread ends within a round; a join that still times out is logged, not waited on
+            self._thread.join(timeout=STOP_TIMEOUT)
+            if self._thread.is_alive():
+                logger.warning("%s: the proxy thread did not stop within %g s", self.name,
+                               STOP_TIMEOUT)
             self._thread = None
         with self._lock:
             self._command = (0.0, 0.0, 0.0)
@@ -542,6 +554,8 @@ class RealRobotProxy:
         with self._lock:
             self._rounds += 1
             ask_battery = self.battery_every > 0 and (self._rounds - 1) % self.battery_every == 0
+        started = time.monotonic()
+        pose_good = False
         try:
             good = True
             if ask_battery:
@@ -552,13 +566,22 @@ class RealRobotProxy:
                         return False
             if self.pose_source == "localisation":
                 pose = self._ask(self.client.pose)
-                good = pose is not None and self._take_pose(pose)
+                good = pose_good = pose is not None and self._take_pose(pose)
             odometry = self._ask(self.client.odometry)
-            good = odometry is not None and self._take_odometry(odometry) and good
+            odometry_good = odometry is not None and self._take_odometry(odometry)
+            if self.pose_source == "odometry":
+                pose_good = odometry_good
+            good = odometry_good and good
             ir = self._ask(self.client.distances)
             bumper = self._ask(self.client.bumper)
         except RobotUnreachable:  # the rest of the round would only wait for timeouts
             return False
+        finally:
+            with self._lock:  # a round without a good pose starts (or continues) that clock
+                if pose_good:
+                    self._no_pose_since = None
+                elif self._no_pose_since is None:
+                    self._no_pose_since = started
         good = good and ir is not None and bumper is not None
         with self._lock:
             if ir is not None:

@@ -39,6 +39,7 @@ import http.client
 import json
 import logging
 import math
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -222,7 +223,8 @@ class RobotinoClient:
             base_url: e.g. ``"http://192.168.0.1"`` (port 80) or ``"http://127.0.0.1:8081"``.
             timeout: s that bound each socket operation (connect, send, each wait for reply
                 data), so a robot that stops answering raises :class:`RobotUnreachable`
-                after about ``timeout``.
+                after about ``timeout``; a whole request, however slowly its reply drips
+                in, is cut off after ``REQUEST_TIMEOUTS * timeout``.
             sid: names the client session (``?sid=NAME`` on every request; None: no query).
             distance_units: what ``/data/distancesensorarray`` gives: "metres" (used as is)
                 or "volts" (mapped to metres through the IR characteristic of ``ir_spec``).
@@ -294,7 +296,7 @@ class RobotinoClient:
         data, stamp = self._send(method, path, payload, pose=pose)
         try:
             return json.loads(data.decode("utf-8"), parse_constant=_reject_constant), stamp
-        except (UnicodeDecodeError, ValueError) as exc:
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # nested too deep too
             raise MalformedReply(f"{path}: reply is not JSON: {data[:80]!r}") from exc
 
     def set_omnidrive(self, vx: float, vy: float, omega: float) -> None:
@@ -530,6 +532,20 @@ class RobotinoClient:
         return _mapping(value, "/emulator/faults")
 
 
+REQUEST_TIMEOUTS = 4  # a whole request is cut off after this many socket timeouts
+
+
+def _shut(conn: http.client.HTTPConnection, aborted: threading.Event) -> None:
+    """The watchdog of one request: shut its socket, so that a blocked read returns."""
+    aborted.set()
+    sock = conn.sock
+    if sock is not None:
+        try:
+            sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+
+
 class _Connection:
     """One keep-alive HTTP connection to one host:port, reopened when it drops."""
 
@@ -562,30 +578,48 @@ class _Connection:
         if body is not None:
             headers["Content-Type"] = "application/json"
         where = f"{method} {self.host}:{self.port}{path}"
+        limit = REQUEST_TIMEOUTS * self.timeout
         for attempt in range(2):
             conn = self._open()
             reused = conn.sock is not None
+            aborted = threading.Event()
+            # the socket timeout bounds each read; this bounds the whole request (a reply
+            # that drips in a byte at a time): the socket is shut, the read returns
+            watchdog = threading.Timer(limit, _shut, (conn, aborted))
+            watchdog.daemon = True
+            watchdog.start()
+            error: Exception | None = None
             try:
                 conn.request(method, self.prefix + path, body, headers)
                 response = conn.getresponse()
                 data = response.read(MAX_REPLY_BYTES + 1)
-            except TimeoutError as exc:
+            except (OSError, http.client.HTTPException) as exc:
+                error = exc
+            finally:
+                watchdog.cancel()
+            if aborted.is_set() or isinstance(error, TimeoutError):
                 self.close()
-                raise RobotUnreachable(f"{where}: timed out after {self.timeout} s",
-                                       timed_out=True) from exc
-            except OSError as exc:  # refused, reset, closed without a reply (RemoteDisconnected)
+                waited = (f"{limit:g} s (no whole reply)" if aborted.is_set()
+                          else f"{self.timeout} s")
+                raise RobotUnreachable(f"{where}: timed out after {waited}",
+                                       timed_out=True) from error
+            if isinstance(error, OSError):  # refused, reset, closed without a reply
                 self.close()
                 if reused and attempt == 0:
                     logger.info("%s: %s on a reused connection: retrying on a fresh one", where,
-                                exc or type(exc).__name__)
+                                error or type(error).__name__)
                     continue
-                raise RobotUnreachable(f"{where}: {exc or type(exc).__name__}") from exc
-            except http.client.HTTPException as exc:  # not HTTP at all
+                raise RobotUnreachable(f"{where}: {error or type(error).__name__}") from error
+            if error is not None:  # not HTTP at all
                 self.close()
-                raise MalformedReply(f"{where}: bad HTTP reply: {exc!r}") from exc
+                raise MalformedReply(f"{where}: bad HTTP reply: {error!r}") from error
             if len(data) > MAX_REPLY_BYTES:
                 self.close()
                 raise MalformedReply(f"{where}: reply longer than {MAX_REPLY_BYTES} bytes")
+            if response.length:  # its Content-Length promised more than came before EOF
+                self.close()
+                raise MalformedReply(f"{where}: reply cut short: {len(data)} bytes, "
+                                     f"{response.length} missing")
             if response.will_close:
                 self.close()
             if not 200 <= response.status < 300:
