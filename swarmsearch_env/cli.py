@@ -54,6 +54,11 @@ def _policy_listing() -> str:
 def policy_name(text: str) -> str:
     """argparse type of --policy: a registered policy, or ALGO:PATH with a PATH."""
     names, algorithms = _policy_names()
+    if text.startswith("import:"):  # the user's own: import:module:factory
+        module, _, factory = text[len("import:"):].partition(":")
+        if module and factory:
+            return text
+        raise argparse.ArgumentTypeError(f"expected import:module:factory, got {text!r}")
     algo, sep, path = text.partition(":")
     algo = algo.removesuffix("-shielded")  # ppo-shielded:PATH: under the avoidance layer
     if text in names or (sep and algo in algorithms and path):
@@ -143,10 +148,30 @@ def _env_options(args: argparse.Namespace) -> dict:
     return options
 
 
+def compile_notice(package: Path | None = None) -> str | None:
+    """The notice for a first run, whose numba kernels compile before anything moves (about
+    2 minutes on 2 cores; numba caches them beside the package for later runs), or None
+    when the cache holds them (``package``: the package folder, default this one's)."""
+    package = Path(__file__).parent if package is None else package
+    cached = list((package / "__pycache__").glob("drive_kernel._substep-*.nbi"))
+    cached += list((package / "policies" / "__pycache__").glob("avoidance_velocity.*.nbi"))
+    if len(cached) >= 2:
+        return None
+    return ("swarmsearch: first run on this install: compiling the simulation's kernels "
+            "(about 2 minutes, once; they are cached for later runs) ...")
+
+
+def _say_if_compiling() -> None:
+    notice = compile_notice()
+    if notice:
+        print(notice, file=sys.stderr, flush=True)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .experiments import run_and_report
 
     configure_logging(args.log_level)
+    _say_if_compiling()
     emulate = robot_names(args.emulate) if args.emulate is not None else []
     _check_out(args.out, args.force)
     if emulate and args.real and not args.lockstep:
@@ -269,12 +294,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 def _cmd_study(args: argparse.Namespace) -> int:
     from .study import main_study
 
+    _say_if_compiling()
     return main_study(args)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .sweeps import main_sweep
 
+    _say_if_compiling()
     return main_sweep(args)
 
 

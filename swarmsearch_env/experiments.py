@@ -397,6 +397,9 @@ def run_and_report(
                              progress=progress)
         if emulate:
             result.metrics["emulated_robots"] = list(emulate)
+        preset = (policy_options or {}).get("preset")
+        if preset is not None:
+            result.metrics["preset"] = preset
         out.mkdir(parents=True, exist_ok=True)
         result.save_metrics(out / "metrics.json")
         plot_trajectories(result, out / "trajectories.png", env.scenario)

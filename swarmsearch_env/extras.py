@@ -19,8 +19,14 @@ EXTRA_OF = {
 
 
 def install_hint(extra: str) -> str:
-    """The command that installs extra ``extra`` (from a checkout of swarmsearch)."""
-    return f'pip install -e ".[{extra}]" (in the folder of your swarmsearch checkout)'
+    """The command that installs extra ``extra`` (from a checkout of swarmsearch); for the
+    rl extra, the CPU build of torch first (the public index's default is a CUDA build of
+    several GB)."""
+    hint = f'pip install -e ".[{extra}]" (in the folder of your swarmsearch checkout)'
+    if extra == "rl":
+        hint = ('pip install torch --index-url https://download.pytorch.org/whl/cpu, then '
+                + hint + " (without the first, pip fetches a CUDA torch of several GB)")
+    return hint
 
 
 def missing_extra(what: str, exc: ImportError) -> ModuleNotFoundError:

@@ -66,6 +66,14 @@ def computed_segments(ref: np.ndarray, steps: int | None) -> np.ndarray:
     return np.vstack(pieces)
 
 
+def run_label(metrics: dict) -> str:
+    """The policy, its preset and the seed of a run, as its plots' titles name it."""
+    policy = str(metrics.get("policy", ""))
+    if metrics.get("preset"):
+        policy += f" (preset {metrics['preset']})"
+    return policy + (f", seed {metrics['seed']}" if metrics.get("seed") is not None else "")
+
+
 def plot_trajectories(result: EpisodeResult, path: str | Path, scenario: Scenario) -> Path:
     """Robot paths in the arena, start and end marked, and (dotted) the computed trajectory
     the policy tracked: for the real robots when there are any, as in the paper's Fig. 12;
@@ -102,7 +110,7 @@ def plot_trajectories(result: EpisodeResult, path: str | Path, scenario: Scenari
     ax.set_ylabel("y (m)")
     status = (f"found after {result.metrics['search_time']:.1f} s"
               if result.metrics.get("success") else "not found")
-    ax.set_title(f"{scenario.name}: {result.metrics.get('policy', '')}, {status}", fontsize=10)
+    ax.set_title(f"{scenario.name}: {run_label(result.metrics)}, {status}", fontsize=10)
     # the legend stands beside the arena, so that it hides no path
     keys = [Line2D([], [], marker="o", color="k", ls="none", label="start"),
             Line2D([], [], marker="s", color="k", ls="none", label="end")]
@@ -188,7 +196,8 @@ def plot_velocities(result: EpisodeResult, path: str | Path,
         handles.append(Line2D([], [], color="k", ls="--", lw=0.9, label="dropped out"))
     fig.legend(handles=handles, loc="upper right", ncol=len(handles), fontsize=8)
     real = any(k == "real" for k in result.kinds)
-    title = (f"{result.metrics.get('scenario', '')}: global velocities of the robots"
+    title = (f"{result.metrics.get('scenario', '')}, {run_label(result.metrics)}: global "
+             "velocities of the robots"
              + (" (the real robots' measured)" if real else ""))
     if n < len(result.agents):
         title += (f"\n{n} of {len(result.agents)} robots shown: the real and dropped-out "

@@ -27,7 +27,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .sweeps import SweepSpec, SweepSummary, load_sweep_spec, run_sweep, write_report
+from .sweeps import (
+    SweepSpec,
+    SweepSummary,
+    load_sweep_spec,
+    run_sweep,
+    summarize,
+    write_report,
+)
 
 STUDIES_DIR = Path(__file__).parent / "studies"
 # study -> its parts, the sweep specs in STUDIES_DIR, in the order they run
@@ -109,9 +116,56 @@ def run_study(name: str, out: str | Path, *, seeds: int | None = None,
         print(f"{spec.name}: {summary.total} episodes, {summary.done_before} already done, "
               f"{summary.ran} run now in {summary.wall_time:.0f} s; {summary.errors} errors",
               file=sys.stderr)
-        reports[spec.name] = (summary, write_report(summary.rows, folder / spec.name,
-                                                    title=spec.name))
+        paths = write_report(summary.rows, folder / spec.name, title=spec.name)
+        paths["table"] = folder / spec.name / "by_policy.md"
+        paths["table"].write_text(policy_table(summarize(summary.rows), spec.name),
+                                  encoding="utf-8")
+        reports[spec.name] = (summary, paths)
     return reports
+
+
+def policy_table(table: Sequence[dict[str, Any]], title: str) -> str:
+    """The summary as a reader compares policies: per fault kind and share failed, a row per
+    scenario and a column per policy, each cell the success rate (95 % interval) and the
+    median search time of the runs that found the target.
+
+    Args:
+        table: the lines of :func:`~.sweeps.summarize`.
+        title: the heading.
+
+    Returns:
+        Markdown text.
+    """
+    def cell(line: dict[str, Any] | None) -> str:
+        if line is None or line["success_rate"] is None:
+            return "-"
+        median = line["search_time_median"]
+        return (f"{100 * line['success_rate']:.0f}% ({100 * line['success_lo95']:.0f}-"
+                f"{100 * line['success_hi95']:.0f}), "
+                + (f"{median:.0f} s" if median is not None else "-"))
+
+    policies = sorted({t["policy"] for t in table})
+    out = [f"# {title}: success (95 % interval), median search time of the runs that found "
+           "the target\n"]
+    for kind, n in sorted({(t["fault_kind"], t["n_robots"]) for t in table}, key=str):
+        fractions = sorted({t["fault_fraction"] for t in table if t["fault_kind"] == kind})
+        for fraction in fractions:
+            lines = {(t["scenario"], t["policy"]): t for t in table
+                     if t["fault_kind"] == kind and t["n_robots"] == n
+                     and t["fault_fraction"] == fraction}
+            if not lines:
+                continue
+            realised = [t["realised_fraction"] for t in lines.values()
+                        if t["realised_fraction"] is not None]
+            share = (f", realised {100 * min(realised):.0f}-{100 * max(realised):.0f} %"
+                     if realised and fraction else "")
+            out.append(f"\n## {kind}, {100 * fraction:.0f} % of {n} robots{share}\n")
+            out.append("| scenario | " + " | ".join(policies) + " |")
+            out.append("|---|" + "---|" * len(policies))
+            for scenario in sorted({k[0] for k in lines}):
+                out.append(f"| {scenario} | " + " | ".join(cell(lines.get((scenario, p)))
+                                                          for p in policies) + " |")
+    return "\n".join(out) + "\n"
 
 
 def _has_rl() -> bool:
@@ -137,8 +191,9 @@ def main_study(args: Any) -> int:
     for part, (_, paths) in reports.items():
         text = paths["markdown"].read_text(encoding="utf-8")
         print(f"## {part}\n\n{text.partition(chr(10) * 2)[2]}")
-        print("figures: " + ", ".join(str(p) for k, p in paths.items() if k.startswith("plot")))
+        print("figures: " + ", ".join(str(p) for k, p in paths.items() if k.startswith("plot"))
+              + f"; by policy: {paths['table']}")
     return 1 if any(summary.errors for summary, _ in reports.values()) else 0
 
 
-__all__ = ["STUDIES", "STUDIES_DIR", "main_study", "run_study", "study_specs"]
+__all__ = ["STUDIES", "STUDIES_DIR", "main_study", "policy_table", "run_study", "study_specs"]

@@ -571,16 +571,9 @@ def _check_policy(name: str, params: Mapping[str, Any]) -> None:
 
 
 def _import_factory(name: str) -> Callable[..., Any]:
-    import importlib
+    from .policies import import_factory
 
-    target = name[len(_IMPORT_PREFIX):]
-    module, _, attr = target.partition(":")
-    if not module or not attr:
-        raise ValueError(f"expected import:module:factory, got {name!r}")
-    factory = getattr(importlib.import_module(module), attr)
-    if not callable(factory):
-        raise ValueError(f"{target} is not callable")
-    return factory
+    return import_factory(name)
 
 
 # ------------------------------------------------------------------------------ one episode

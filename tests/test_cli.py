@@ -192,6 +192,7 @@ def test_without_the_rl_extra_the_errors_say_what_to_install() -> None:
                                 timeout=120, env=env)
         assert result.returncode != 0, name
         assert 'pip install -e ".[rl]"' in result.stderr, (name, result.stderr[-500:])
+        assert "download.pytorch.org/whl/cpu" in result.stderr, name  # the CPU torch first
     train = subprocess.run([sys.executable, "-c", cases["train-help"]], capture_output=True,
                            text=True, timeout=120, env=env)
     assert train.returncode == 2 and "Traceback" not in train.stderr

@@ -115,6 +115,9 @@ def test_the_shipped_study_loads_and_runs_small(tmp_path: Path, capsys: Any) -> 
     out = capsys.readouterr().out
     assert "| paper-interaction-4 | none | 4 | mechanical-pso@paper |" in out
     assert (tmp_path / "faults-sec42" / "success_vs_failures.png").stat().st_size > 10_000
+    table = (tmp_path / "faults-sec42" / "by_policy.md").read_text()
+    assert "| scenario | mechanical-pso | mechanical-pso@paper |" in table
+    assert "| paper-interaction-4 | 100% (" in table  # the default finds it in 15 s
     with pytest.raises(ValueError, match="unknown study 'nope'; known: faults"):
         study_specs("nope")
     with pytest.raises(ValueError, match="unknown parts"):

@@ -150,13 +150,43 @@ def make_config(name: str, preset: str | None = None, **params: Any) -> Any:
     return spec.config(**values)
 
 
+IMPORT_PREFIX = "import:"  # a policy of the user's own: import:module:factory
+
+
+def import_factory(name: str) -> Any:
+    """The factory of policy ``import:module:factory`` (a callable ``factory(env, **params)``).
+
+    Args:
+        name: ``"import:module:factory"``.
+
+    Returns:
+        The callable.
+
+    Raises:
+        ValueError: for a name without module or factory, or a factory that is not callable.
+        ImportError, AttributeError: for a module or factory that does not exist.
+    """
+    import importlib
+
+    target = name[len(IMPORT_PREFIX):]
+    module, _, attr = target.partition(":")
+    if not module or not attr:
+        raise ValueError(f"expected import:module:factory, got {name!r}")
+    factory = getattr(importlib.import_module(module), attr)
+    if not callable(factory):
+        raise ValueError(f"{target} is not callable")
+    return factory
+
+
 def make_policy(name: str, env: Any, preset: str | None = None, **params: Any) -> Policy:
     """Build policy ``name`` for one arena (``act`` on dicts of agents).
 
     Args:
         name: a key of :data:`POLICIES`, or ``"ppo:PATH"`` (a2c, sac, td3) for a
             stable-baselines3 model (a file, or a model shipped with the package);
-            ``"ppo-shielded:PATH"`` puts it under the avoidance layer.
+            ``"ppo-shielded:PATH"`` puts it under the avoidance layer; or
+            ``"import:module:factory"``, your own: ``factory(env, **params)`` (the module
+            importable, e.g. on ``PYTHONPATH``).
         env: the PettingZoo env (or anything :meth:`~.base.SwarmSpec.of` takes).
         preset: a key of :data:`PRESETS` for that policy (e.g. ``"paper"`` for mechanical
             PSO), setting the config first.
@@ -165,6 +195,10 @@ def make_policy(name: str, env: Any, preset: str | None = None, **params: Any) -
     Returns:
         The policy; ``reset(seed)`` then ``act(observations)``.
     """
+    if name.startswith(IMPORT_PREFIX):
+        if preset is not None:
+            raise ValueError(f"presets are for the hand-written policies, not {name!r}")
+        return import_factory(name)(env, **params)
     algo, sep, path = name.partition(":")
     shielded = algo.endswith("-shielded")
     algo = algo.removesuffix("-shielded")
@@ -205,6 +239,7 @@ def make_array_policy(name: str, batch: Any, preset: str | None = None,
 
 
 __all__ = [
+    "IMPORT_PREFIX",
     "PAPER_PRESET",
     "POLICIES",
     "PRESETS",
@@ -230,6 +265,7 @@ __all__ = [
     "force_factors_from_classic",
     "make_array_policy",
     "make_config",
+    "import_factory",
     "make_policy",
     "mechanical_pso_forces",
     "mechanical_pso_update",
