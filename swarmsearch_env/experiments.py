@@ -45,7 +45,32 @@ class EpisodeResult:
     computed_steps: int | None = None
 
     def save_metrics(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.metrics, indent=2, default=_json_default) + "\n")
+        """Write the metrics as JSON: floats to 9 decimals (6.8, not 6.800000000000001),
+        and ``units``, the unit of every figure that has one."""
+        data = {"units": METRIC_UNITS, **_rounded(self.metrics)}
+        Path(path).write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
+
+
+# the units of the metrics of an episode (metrics.json's "units")
+METRIC_UNITS = {
+    "search_time": "s", "time": "s", "energy": "J per robot", "energy_total": "J",
+    "path_length": "m per robot", "collisions_static": "contacts begun, per robot",
+    "collisions_robot": "contacts begun, per robot",
+    "collisions_total": "contacts begun (a robot-robot contact once)", "faults.time": "s",
+    "messages_sent": "messages", "messages_lost": "messages", "wall_time": "s",
+    "video_speed": "x real time",
+}
+
+
+def _rounded(value: Any) -> Any:
+    """``value`` with every float rounded to 9 decimals (dicts and lists walked)."""
+    if isinstance(value, float | np.floating):
+        return round(float(value), 9) if np.isfinite(value) else float(value)
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_rounded(v) for v in value]
+    return value
 
 
 def _json_default(value: Any) -> Any:

@@ -74,3 +74,15 @@ def test_a_runs_plots_name_its_preset_and_seed(tmp_path: Path) -> None:
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["preset"] == "paper" and metrics["seed"] == 3
     assert run_label(metrics) == "mechanical-pso (preset paper), seed 3"
+
+
+def test_metrics_json_has_units_and_no_float_noise(tmp_path: Path) -> None:
+    import json
+
+    out = tmp_path / "run"
+    assert main(["run", "--scenario", "paper-arena", "--max-time", "3", "--no-video",
+                 "--no-progress", "--out", str(out)]) == 0
+    text = (out / "metrics.json").read_text()
+    metrics = json.loads(text)
+    assert metrics["units"]["search_time"] == "s" and metrics["units"]["energy_total"] == "J"
+    assert "00000000" not in text and "99999999" not in text
