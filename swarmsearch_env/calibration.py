@@ -1205,7 +1205,27 @@ def write_recording(recording: Recording, path: str | Path) -> None:
 
 
 def read_recording(path: str | Path) -> Recording:
-    return Recording.from_json(json.loads(Path(path).read_text(encoding="utf-8")))
+    """A recording written by :func:`write_recording`; ValueError naming the file if it is
+    missing, not JSON, or not a recording (a key missing or of the wrong type)."""
+    where = f"--from-record {path}"
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{where}: no such file") from None
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ValueError(f"{where}: not a recording of swarmsearch calibrate (not JSON: "
+                         f"{str(exc)[:80]})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: not a recording of swarmsearch calibrate (expected a "
+                         f"JSON object, got {type(data).__name__})")
+    try:
+        return Recording.from_json(data)
+    except KeyError as exc:
+        raise ValueError(f"{where}: not a recording of swarmsearch calibrate (no {exc})"
+                         ) from None
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ValueError(f"{where}: not a recording of swarmsearch calibrate ({exc})"
+                         ) from None
 
 
 def plot_heldout(result: CalibrationResult, path: str | Path) -> None:

@@ -235,6 +235,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if (args.real is None) == (args.from_record is None):
         raise ValueError("give the robot to calibrate (--real URL) or a recording to fit again "
                          "(--from-record FILE)")
+    if not args.out.strip():
+        raise ValueError("--out is empty: give the params file to write, e.g. --out robot.yaml")
     outputs = _calibration_outputs(args.out)
     if outputs["params"].suffix not in (".yaml", ".yml"):
         raise ValueError(f"--out {args.out}: expected a .yaml file (the robot params)")

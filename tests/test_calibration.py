@@ -243,3 +243,17 @@ def test_a_drive_without_delay_fits_within_the_parameter_bounds(tmp_path) -> Non
     fitted = load_robot_params(tmp_path / "robot.yaml")
     assert fitted.get("drive_delay", 0.0) >= 0.0
     assert abs(fitted["mass"] / 14.0 - 1.0) < 0.10
+
+
+def test_a_bad_recording_or_out_names_the_file(tmp_path, capsys) -> None:
+    out = str(tmp_path / "robot.yaml")
+    keys = tmp_path / "keys.json"
+    keys.write_text('{"url": "http://robot"}')
+    for record, said in ((tmp_path / "none.json", "no such file"),
+                         (keys, "not a recording of swarmsearch calibrate (no"),
+                         ("/etc/passwd", "not a recording of swarmsearch calibrate (not JSON")):
+        assert main(["calibrate", "--from-record", str(record), "--out", out]) == 2
+        err = capsys.readouterr().err
+        assert f"--from-record {record}: {said}" in err, err
+    assert main(["calibrate", "--from-record", str(keys), "--out", ""]) == 2
+    assert "--out is empty" in capsys.readouterr().err
