@@ -58,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from .backends.rest import RequestRejected, RobotinoClient, RobotinoError
+from .backends.rest import RequestRejected, RobotinoClient, RobotinoError, RobotUnreachable
 from .robotino import (
     IDENTIFIED_CONTROLLER,
     MAX_DRIVE_DELAY,
@@ -377,8 +377,12 @@ def record(
     on_period: Callable[[int, float], None] | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    wait: float = 0.0,
 ) -> Recording:
     """Drive ``excitation`` on the robot behind ``client`` and record its replies.
+
+    ``wait`` (s): how long to keep asking a robot that does not answer yet (an emulator
+    just started in the background), before giving up.
 
     The robot must start at rest with its bumper free and no IR distance below
     ``stop_distance`` (m). A bumper contact, an IR distance below it or a robot
@@ -414,12 +418,21 @@ def record(
     """
     commands, heldout, labels = excitation.commands()
     period = excitation.period
-    try:
-        odometry = client.odometry()
-        bumper = client.bumper()
-        distances = client.distances()
-    except RobotinoError as exc:
-        raise CalibrationError(f"{client.base_url} does not answer as a Robotino: {exc}") from exc
+    deadline = clock() + wait
+    while True:
+        try:
+            odometry = client.odometry()
+            bumper = client.bumper()
+            distances = client.distances()
+            break
+        except RobotUnreachable as exc:  # not up yet: ask again until the deadline
+            if clock() >= deadline:
+                raise CalibrationError(f"{client.base_url} does not answer as a Robotino: "
+                                       f"{exc}") from exc
+            sleep(0.2)
+        except RobotinoError as exc:
+            raise CalibrationError(f"{client.base_url} does not answer as a Robotino: "
+                                   f"{exc}") from exc
     if bumper:
         raise CalibrationError("the bumper is pressed before the start: clear the robot")
     if float(np.min(distances)) < stop_distance:

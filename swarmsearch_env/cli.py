@@ -274,7 +274,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
               f"{area[0]:g} x {area[1]:g} m free area; stops on a bumper contact or an IR "
               f"distance below {args.stop_distance:g} m", file=sys.stderr)
         try:
-            recording = cal.record(client, excitation, lockstep=args.lockstep,
+            recording = cal.record(client, excitation, lockstep=args.lockstep, wait=args.wait,
                                    stop_distance=args.stop_distance)
         finally:
             client.close()
@@ -401,6 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="the clear rectangle around the robot, centred on it: L m along "
                                 "its heading by W m across, or L for a square; refused if the "
                                 "excitation needs more (it says how much; required with --real)")
+    calibrate.add_argument("--wait", type=float, default=10.0, metavar="S",
+                           help="s to keep asking a robot that does not answer yet, e.g. an "
+                                "emulator started just before (default: %(default)s)")
     calibrate.add_argument("--lockstep", action="store_true",
                            help="the robot is a lockstep emulator: step it once per command "
                                 "(fast) instead of pacing to the clock (default: off)")

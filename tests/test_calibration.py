@@ -176,13 +176,15 @@ def test_bad_input_is_a_clear_error_naming_it(tmp_path, capsys) -> None:
         s.bind(("127.0.0.1", 0))
         closed = f"http://127.0.0.1:{s.getsockname()[1]}"
     out = str(tmp_path / "robot.yaml")
-    assert main(["calibrate", "--real", closed, "--out", out, "--free-area", "2"]) == 1
+    assert main(["calibrate", "--real", closed, "--out", out, "--free-area", "2",
+                 "--wait", "0.5"]) == 1
     assert f"{closed} does not answer" in capsys.readouterr().err
     # refused before it connects: the area the excitation needs is said
     assert main(["calibrate", "--real", closed, "--out", out, "--free-area", "1.2x1"]) == 2
     assert "too small for the excitation: it needs 1.58 x 1.33 m" in capsys.readouterr().err
     assert main(["calibrate", "--real", closed, "--out", out, "--free-area", "1.2x1",
-                 "--max-speed", "0.1", "--max-turn-rate", "1.0"]) == 1  # a gentler one fits
+                 "--max-speed", "0.1", "--max-turn-rate", "1.0",
+                 "--wait", "0"]) == 1  # a gentler one fits
     capsys.readouterr()
     bad = tmp_path / "bad.yaml"
     bad.write_text("mass: 12\nfrition: 0.1\n")
@@ -257,3 +259,37 @@ def test_a_bad_recording_or_out_names_the_file(tmp_path, capsys) -> None:
         assert f"--from-record {record}: {said}" in err, err
     assert main(["calibrate", "--from-record", str(keys), "--out", ""]) == 2
     assert "--out is empty" in capsys.readouterr().err
+
+
+def test_a_robot_that_answers_late_is_waited_for() -> None:
+    """The README's recipe starts the emulator in the background and calibrates at once: the
+    first requests are refused while it starts, and the calibration waits for it (here up to
+    its first check, a bumper this stand-in reports pressed, so that the test stops there)."""
+    from swarmsearch_env.backends.rest import RobotUnreachable
+    from swarmsearch_env.calibration import CalibrationError, record
+
+    class Late:
+        """A robot whose first two odometry requests find nobody listening."""
+
+        def __init__(self) -> None:
+            self.refused = 0
+            self.base_url = "http://late"
+
+        def odometry(self):
+            if self.refused < 2:
+                self.refused += 1
+                raise RobotUnreachable("connection refused")
+            return None
+
+        def bumper(self) -> bool:
+            return True
+
+        def distances(self):
+            return np.full(9, 0.3)
+
+    late = Late()
+    with pytest.raises(CalibrationError, match="bumper is pressed"):
+        record(late, Excitation.scaled(0.2, 1.0), lockstep=True, wait=5.0)
+    assert late.refused == 2
+    with pytest.raises(CalibrationError, match="does not answer"):
+        record(Late(), Excitation.scaled(0.2, 1.0), lockstep=True, wait=0.0)
