@@ -3,7 +3,7 @@
 name: faults-learned
 grid:
   scenario: [paper-arena, hard-corridor, hard-room, hard-pocket, hard-u-trap]
-  policy: ["ppo-shielded:traps-memory"]
+  policy: ["ppo-shielded:boxes-memory"]
   fault_kind: [dropout]
   fault_fraction: [0.0, 0.5]
 seeds: 30
