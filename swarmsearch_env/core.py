@@ -66,6 +66,9 @@ from .world import World
 
 LayoutSource = Callable[[], Scenario]
 LAYOUT_RETRIES = 10  # new random layouts drawn when one cannot be built
+# m either way along a robot's narrowest axis's passage that must be narrow too (a corner's
+# diagonal is narrow only at the corner)
+PASSAGE_PROBE = 0.1
 MAX_ARENAS = 65_536  # arenas of one core: beyond it a typo (each arena holds its own world)
 
 
@@ -763,13 +766,26 @@ class SwarmCore:
 
         def in_passage(width: float) -> np.ndarray:
             # the free width through each robot along eight axes (a passage at any angle
-            # reads within 2 % of its width), walls and obstacles only
-            angles = np.arange(16) * (np.pi / 8)  # axis k: rays k and k + 8
-            directions = np.column_stack([np.cos(angles), np.sin(angles)])
-            origins = np.repeat(xy, 16, axis=0)
-            d = cast_rays(origins, np.tile(directions, (len(xy), 1)), width, geometry,
-                          np.zeros((0, 2)), np.zeros(0)).reshape(len(xy), 16)
-            return (d[:, :8] + d[:, 8:] < width).any(axis=1)
+            # reads within 2 % of its width), walls and obstacles only, at the robot and
+            # PASSAGE_PROBE m either way across its narrowest axis: a passage stays narrow
+            # along itself, a corner (whose diagonal between its walls is narrow) does not
+            def widths(points: np.ndarray, angles: np.ndarray) -> np.ndarray:
+                k = angles.shape[1]
+                rays = np.concatenate([angles, angles + np.pi], axis=1).reshape(-1)
+                directions = np.column_stack([np.cos(rays), np.sin(rays)])
+                d = cast_rays(np.repeat(points, 2 * k, axis=0), directions, width, geometry,
+                              np.zeros((0, 2)), np.zeros(0)).reshape(len(points), 2 * k)
+                return d[:, :k] + d[:, k:]
+
+            n = len(xy)
+            axes = np.tile(np.arange(8) * (np.pi / 8), (n, 1))  # (N, 8)
+            free = widths(xy, axes)
+            narrow = free.min(axis=1) < width
+            angle = axes[np.arange(n), np.argmin(free, axis=1)]  # the narrowest axis
+            along = np.column_stack([-np.sin(angle), np.cos(angle)]) * PASSAGE_PROBE
+            probes = np.concatenate([xy + along, xy - along])
+            beside = widths(probes, np.concatenate([angle, angle])[:, None])[:, 0]
+            return narrow & (beside[:n] < width) & (beside[n:] < width)
 
         return FaultContext(positions=xy, target=self.targets[a].copy(),
                             self_best_value=self.comms.self_best_value[a].copy(),

@@ -138,6 +138,7 @@ class FaultInjector:
         self._active = np.zeros(len(plan), bool)
         self._done = np.zeros(len(plan), bool)
         self._fired = np.zeros(len(plan), bool)
+        self._cancelled = np.zeros(len(plan), bool)  # its robot dropped out before it started
         self._hit: set[tuple[int, int]] = set()  # (spec, robot): a spec hits a robot once
         self._last_time = 0.0
         self.needs_context = any(_waits(p.params) for p in plan)
@@ -155,9 +156,10 @@ class FaultInjector:
         time came, their trigger or passage never did) and ``pending`` (their time never
         came: the episode ended first)."""
         due = self._start <= self._last_time + 0.5 * self.control_dt + 1e-9
+        open_ = ~self._fired & ~self._cancelled  # those of robots that dropped out: neither
         return {"planned": len(self._plan), "started": int(self._fired.sum()),
-                "unfired": int((due & ~self._fired).sum()),
-                "pending": int((~due & ~self._fired).sum())}
+                "unfired": int((due & open_).sum()),
+                "pending": int((~due & open_).sum())}
 
     def _expand(self, spec: FaultSpec, rng: np.random.Generator, group: int) -> list[_Planned]:
         params = dict(spec.params)
@@ -209,8 +211,10 @@ class FaultInjector:
             return []
         due_by = time + 0.5 * self.control_dt + 1e-9
         chosen = self._robot >= 0
-        # a dropped robot's faults close silently
-        self._done |= chosen & self.dropped[np.where(chosen, self._robot, 0)]
+        # a dropped robot's faults close silently (neither started, unfired nor pending)
+        gone = chosen & self.dropped[np.where(chosen, self._robot, 0)] & ~self._done
+        self._done |= gone
+        self._cancelled |= gone & ~self._fired
         events = []
         for k in np.flatnonzero(~self._active & ~self._done & (self._start <= due_by)):
             p = self._plan[k]
@@ -220,8 +224,10 @@ class FaultInjector:
                     continue
                 p.robot = robot
                 self._robot[k] = robot
+                if time > p.start:  # it starts late: its duration runs from now
+                    p.end = self._end[k] = time + (p.end - p.start)
             if self.dropped[p.robot]:  # dropped by an earlier fault of this same step
-                self._done[k] = True
+                self._done[k] = self._cancelled[k] = True
                 continue
             self._hit.add((p.group, p.robot))
             self._fired[k] = True
@@ -261,7 +267,8 @@ class FaultInjector:
         else:  # nearest_target; among several in a passage, the nearest one too
             d = np.asarray(context.positions) - np.asarray(context.target)
             score = np.hypot(d[:, 0], d[:, 1])
-        return int(np.argmin(np.where(free, score, np.inf)))
+        candidates = np.flatnonzero(free)
+        return int(candidates[np.argmin(score[candidates])])
 
     def fail(self, robot: int, time: float, reason: str) -> FaultEvent:
         """Drop a robot out now (e.g. a real robot that stopped answering)."""

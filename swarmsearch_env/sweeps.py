@@ -1083,7 +1083,15 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str] | None = None, *,
             run(tasks)
             if search:  # phase 2: the faulted cells, timed by the fault-free searches
                 first = [row for row in _unique(results.read()) if row.get("key") in keys]
-                faulted = spec.tasks(reference_times(tasks, first))
+                refs = reference_times(tasks, first)
+                untimed = sorted({(c["scenario"], c["n_robots"], c["policy"])
+                                  for c in spec.cells() if c["fault_fraction"] > 0} - set(refs),
+                                 key=str)
+                if untimed:  # every fault-free episode of the cell recorded an error
+                    print(f"swarmsearch sweep: no fault-free episode of {untimed} ran without "
+                          "error, so their faulted cells have no search time to be timed by "
+                          "and are not run", file=sys.stderr)
+                faulted = spec.tasks(refs)
                 faulted = [t for t in faulted if t["params"]["fault_fraction"] > 0]
                 todo += [t for t in faulted if t["key"] not in done]
                 keys |= {t["key"] for t in faulted}

@@ -83,6 +83,7 @@ def test_in_passage_reads_the_corridor_and_not_the_open_floor() -> None:
     core.reset(seed=0)
     core.world.poses[0, :2] = [0.0, 0.0]  # inside the 0.5 m corridor
     core.world.poses[1, :2] = [-1.0, -1.2]  # below the cross wall, 0.86 m above the bottom one
+    core.world.poses[2, :2] = [-1.31, -1.31]  # pressed into the arena's corner: no passage
     inside = core._fault_context(0).passage_width(0.6)
     assert inside[0] and not inside[1:].any()
     assert core._fault_context(0).passage_width(0.9)[1]  # the 0.86 m gap is one at 0.9 m
@@ -114,3 +115,25 @@ def test_bad_select_and_trigger_name_the_choices() -> None:
                                                     params={"select": "swarm_best"}),))
     with pytest.raises(ScenarioError, match="give one"):
         validate(both)
+
+
+def test_a_fault_that_starts_late_lasts_its_duration() -> None:
+    f = FaultInjector((FaultSpec("comm_loss", time=1.0, duration=5.0, params={
+        "count": 1, "trigger": "swarm_best_near", "trigger_distance": 0.6}),), NAMES, 60.0, 0.1)
+    f.reset(np.random.default_rng(0))
+    near = context(centre_best=np.array([3.0, 0.1]))
+    assert f.step(10.0, context=context()) == []
+    (start,) = f.step(20.0, context=near)
+    assert start.phase == "start" and f.step(24.9, context=near) == []
+    (end,) = f.step(25.0, context=near)
+    assert end.phase == "end"
+
+
+def test_a_fault_of_a_robot_already_out_is_neither_unfired_nor_pending() -> None:
+    f = FaultInjector((FaultSpec("dropout", robot="a", time=2.0),
+                       FaultSpec("comm_loss", robot="a", time=3.0),
+                       FaultSpec("comm_loss", robot="a", time=50.0)), NAMES, 60.0, 0.1)
+    f.reset(np.random.default_rng(0))
+    for t in (2.0, 3.0, 10.0):
+        f.step(t)
+    assert f.outcome() == {"planned": 3, "started": 1, "unfired": 0, "pending": 0}

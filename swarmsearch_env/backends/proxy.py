@@ -374,8 +374,8 @@ class RealRobotProxy:
                 elif impossible is not None and now - impossible > self.fail_after:
                     self._fail(f"reports impossible poses: {self._impossible_run} rejected in "
                                f"{now - impossible:.1f} s, the last: {self._impossible}")
-                elif (self._no_pose_since is not None
-                      and now - self._no_pose_since > self.fail_after):
+                elif (self._no_pose_since is not None and unanswered is None
+                      and impossible is None and now - self._no_pose_since > self.fail_after):
                     # its other endpoints answer, but without a pose it cannot take part
                     self._fail(f"answers but gave no valid {self.pose_source} pose for "
                                f"{self.fail_after:g} s")
