@@ -1,7 +1,12 @@
-"""The learned policy behind the README's learned rows: ``ppo-shielded:traps-memory``.
+"""The learned policies ``ppo-shielded:traps-memory`` and ``ppo-shielded:boxes-memory``.
 
     PYTHONPATH=. python baselines/train_traps.py --seed 0 --out runs/traps-mem-0   # 42 min
     PYTHONPATH=. python baselines/train_traps.py --seed 0 --out runs/traps-mem-0 --resume
+    PYTHONPATH=. python baselines/train_traps.py --scenario random --max-minutes 32 \
+        --seed 1 --out runs/boxes-mem-1        # boxes-memory, the README's learned column
+
+``--scenario random`` trains on random box layouts instead of trap layouts, the one
+difference between the two models (docs/learned.md compares them).
 
 Trap layouts (``--scenario traps``: pockets, U-traps, rooms, corridors, staggered walls,
 clutter; never the hard suite's, and not the held-out range ``traps-heldout``), each with
