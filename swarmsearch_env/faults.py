@@ -139,7 +139,7 @@ class FaultInjector:
         self._done = np.zeros(len(plan), bool)
         self._fired = np.zeros(len(plan), bool)
         self._cancelled = np.zeros(len(plan), bool)  # its robot dropped out before it started
-        self._hit: set[tuple[int, int]] = set()  # (spec, robot): a spec hits a robot once
+        self._hit = np.zeros((len(self.specs), n), bool)  # [spec, robot]: hits a robot once
         self._last_time = 0.0
         self.needs_context = any(_waits(p.params) for p in plan)
         self.step(0.0)  # faults due at t = 0 are there from the start
@@ -229,7 +229,7 @@ class FaultInjector:
             if self.dropped[p.robot]:  # dropped by an earlier fault of this same step
                 self._done[k] = self._cancelled[k] = True
                 continue
-            self._hit.add((p.group, p.robot))
+            self._hit[p.group, p.robot] = True
             self._fired[k] = True
             self._active[k] = True
             self._apply(p, True, ir)
@@ -256,7 +256,7 @@ class FaultInjector:
                 return None
         if p.robot >= 0:
             return p.robot
-        free = ~self.dropped & np.array([(p.group, i) not in self._hit for i in range(self.n)])
+        free = ~self.dropped & ~self._hit[p.group]
         select = params.get("select", "random")
         if select == "passage":
             free &= context.passage_width(float(params.get("passage_width", 0.6)))

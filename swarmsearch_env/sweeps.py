@@ -554,7 +554,9 @@ def check_spec(spec: SweepSpec, source: str = "<spec>") -> None:
 
 def _check_policy(name: str, params: Mapping[str, Any]) -> None:
     if name.startswith(_IMPORT_PREFIX):
-        _import_factory(name)
+        from .policies import import_factory
+
+        import_factory(name)
         return
     from .policies.sb3 import is_learned, shipped_models
 
@@ -568,12 +570,6 @@ def _check_policy(name: str, params: Mapping[str, Any]) -> None:
 
     name, params = split_policy(name, params)
     make_config(name, **params)
-
-
-def _import_factory(name: str) -> Callable[..., Any]:
-    from .policies import import_factory
-
-    return import_factory(name)
 
 
 # ------------------------------------------------------------------------------ one episode
@@ -832,8 +828,6 @@ def split_policy(name: str, params: Mapping[str, Any]) -> tuple[str, dict[str, A
 
 def make_task_policy(name: str, env: Any, params: Mapping[str, Any]) -> Any:
     """A policy by registered name (``NAME@PRESET`` too), or ``import:module:factory``."""
-    if name.startswith(_IMPORT_PREFIX):
-        return _import_factory(name)(env, **params)
     from .policies import make_policy
 
     name, params = split_policy(name, params)
